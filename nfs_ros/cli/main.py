@@ -1,0 +1,62 @@
+"""The `./nfs` command line: one subcommand per module, imported only when used.
+
+Each subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``.
+Errors that nfs_ros raises on purpose end as one line on stderr and exit code 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from nfs_ros.errors import NfsError
+
+# subcommand -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("nfs_ros.cli.demo", "simulated system, one fix, heading against the truth"),
+    "bringup": ("nfs_ros.cli.bringup", "run every node (the robot's bringup)"),
+    "find-north": ("nfs_ros.cli.find_north", "call find_north on a running system"),
+    "replay": ("nfs_ros.cli.replay", "recompute the fix offline from a bag"),
+    "play": ("nfs_ros.cli.play", "publish a bag's topics into a running graph"),
+    "allan": ("nfs_ros.cli.allan", "Allan deviation and noise terms of a static recording"),
+    "bench": ("nfs_ros.bench.main", "the benchmarks (accuracy, drivers, system, allan)"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="nfs", description="nfs_ros north finder")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (_, help_text) in SUBCOMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if not args_list or args_list[0] in ("-h", "--help"):
+        build_parser().print_help()
+        return 0 if args_list else 2
+    name = args_list[0]
+    if name not in SUBCOMMANDS:
+        print(
+            f"nfs: unknown command '{name}' (commands: {', '.join(SUBCOMMANDS)}, exec, test)",
+            file=sys.stderr,
+        )
+        return 2
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    parser = argparse.ArgumentParser(prog=f"nfs {name}", description=SUBCOMMANDS[name][1])
+    module.add_arguments(parser)
+    args = parser.parse_args(args_list[1:])
+    try:
+        return int(module.run(args))
+    except NfsError as exc:
+        print(f"nfs {name}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

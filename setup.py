@@ -1,0 +1,33 @@
+"""ament_python package nfs_ros."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "nfs_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="nfs_ros maintainers",
+    maintainer_email="nfs-ros@example.com",
+    description="North finding with a fiber-optic gyro on a turntable.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            f"gyro_driver = {PACKAGE}.nodes.gyro_driver:main",
+            f"inclinometer_driver = {PACKAGE}.nodes.inclinometer_driver:main",
+            f"turntable = {PACKAGE}.nodes.turntable:main",
+            f"orchestrator = {PACKAGE}.nodes.orchestrator:main",
+        ],
+    },
+)
