@@ -1,4 +1,4 @@
-"""`./nfs bench NAME ...`: one benchmark per module of this package."""
+"""`./nfs bench NAME ...`: one benchmark per module of this package, imported only when run."""
 
 from __future__ import annotations
 
@@ -14,13 +14,13 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
-    for name, (module_name, help_text) in BENCHMARKS.items():
-        bench_parser = sub.add_parser(name, help=help_text)
-        module = importlib.import_module(module_name)
-        module.add_arguments(bench_parser)
-        bench_parser.set_defaults(bench_run=module.run)
+    parser.add_argument("benchmark", choices=sorted(BENCHMARKS), help="which benchmark")
+    parser.add_argument("bench_args", nargs=argparse.REMAINDER, help="the benchmark's options")
 
 
 def run(args: argparse.Namespace) -> int:
-    return int(args.bench_run(args))
+    module_name, help_text = BENCHMARKS[args.benchmark]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"nfs bench {args.benchmark}", description=help_text)
+    module.add_arguments(parser)
+    return int(module.run(parser.parse_args(args.bench_args)))
