@@ -1,0 +1,100 @@
+"""Position schedules of the north-finding schemes (what the turntable does)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from nfs_ros.core.types import SCHEMES, Fix
+from nfs_ros.core.units import wrap_2pi
+from nfs_ros.errors import ConfigError
+
+#: Quadrant position dwell as a fraction of dwell_time: it only decides the sign.
+QUADRANT_FRACTION = 0.25
+#: Coarse positions of the adaptive scheme dwell this fraction of dwell_time each (4 of them).
+ADAPTIVE_COARSE_FRACTION = 0.125
+
+
+@dataclass(frozen=True)
+class PlannedPosition:
+    """One turntable stop: angle θ (rad, CCW), dwell (s), role ("main", "quadrant", "coarse",
+    "fine")."""
+
+    angle: float
+    dwell: float
+    role: str
+
+
+def plan(
+    scheme: str,
+    dwell_time: float,
+    *,
+    resolve_quadrant: bool = True,
+    positions: int = 4,
+    start_angle: float = 0.0,
+) -> list[PlannedPosition]:
+    """The schedule of a scheme.
+
+    Args:
+        scheme: one of SCHEMES.
+        dwell_time: dwell of each main position (s); the symmetric scheme splits its first
+            position in two halves (0-180-0 with T/2, T, T/2); the adaptive coarse stage uses
+            four positions of dwell_time/8 (its fine stage comes from plan_adaptive_fine).
+        resolve_quadrant: add the short 90° position of the two-position schemes.
+        positions: number of equally spaced positions of multi_position (≥ 3).
+        start_angle: θ of the first position (rad).
+
+    Returns:
+        The positions in the order to visit them (for adaptive: the coarse stage only).
+
+    Raises:
+        ConfigError: unknown scheme, non-positive dwell, too few positions.
+    """
+    if scheme not in SCHEMES:
+        raise ConfigError(f"unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
+    if not (math.isfinite(dwell_time) and dwell_time > 0.0):
+        raise ConfigError(f"dwell_time must be > 0 s, got {dwell_time!r}")
+    if not math.isfinite(start_angle):
+        raise ConfigError("start_angle must be finite")
+    a0 = start_angle
+    quadrant = [
+        PlannedPosition(wrap_2pi(a0 + math.pi / 2), QUADRANT_FRACTION * dwell_time, "quadrant")
+    ]
+    if scheme == "two_position":
+        out = [
+            PlannedPosition(wrap_2pi(a0), dwell_time, "main"),
+            PlannedPosition(wrap_2pi(a0 + math.pi), dwell_time, "main"),
+        ]
+        return out + (quadrant if resolve_quadrant else [])
+    if scheme == "symmetric_two_position":
+        out = [
+            PlannedPosition(wrap_2pi(a0), dwell_time / 2, "main"),
+            PlannedPosition(wrap_2pi(a0 + math.pi), dwell_time, "main"),
+            PlannedPosition(wrap_2pi(a0), dwell_time / 2, "main"),
+        ]
+        return out + (quadrant if resolve_quadrant else [])
+    if scheme == "four_position":
+        return _circle(a0, 4, dwell_time, "main")
+    if scheme == "multi_position":
+        if positions < 3:
+            raise ConfigError(f"multi_position needs >= 3 positions, got {positions}")
+        return _circle(a0, positions, dwell_time, "main")
+    return _circle(a0, 4, ADAPTIVE_COARSE_FRACTION * dwell_time, "coarse")
+
+
+def _circle(a0: float, n: int, dwell: float, role: str) -> list[PlannedPosition]:
+    return [PlannedPosition(wrap_2pi(a0 + 2 * math.pi * k / n), dwell, role) for k in range(n)]
+
+
+def plan_adaptive_fine(coarse: Fix, dwell_time: float) -> list[PlannedPosition]:
+    """Stage 2 of the adaptive scheme: the axis east, then west, dwell_time each.
+
+    At θ the axis points at azimuth γ0 − θ, so east (π/2) is θ = γ̂0 − π/2.
+    """
+    if not (math.isfinite(dwell_time) and dwell_time > 0.0):
+        raise ConfigError(f"dwell_time must be > 0 s, got {dwell_time!r}")
+    east = wrap_2pi(coarse.azimuth - math.pi / 2)
+    return [
+        PlannedPosition(east, dwell_time, "fine"),
+        PlannedPosition(wrap_2pi(east + math.pi), dwell_time, "fine"),
+    ]
