@@ -1,0 +1,284 @@
+"""Dwells found from the turntable angle: one rule for the live orchestrator and for replay.
+
+A stationary segment is a run of turntable joint states whose angle stays within ``tolerance`` of
+the segment's first angle. It starts at the stamp t_s of its first joint state and ends at the
+stamp t_e of its last one. Its dwell is every gyro (and tilt) sample stamped in
+[t_s + settle_time, t_e]. Because live and replay feed this same class with the same stamped
+messages, a bag recorded by the orchestrator replays to the same dwells and the same fix.
+
+Samples may arrive before the joint state that covers them (different topics, different
+latencies): they wait in a bounded queue. A closed segment becomes a Dwell once the gyro stream
+(and the tilt stream, once one was seen) has passed its end, so late samples are never lost.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from nfs_ros.core.accumulator import DwellAccumulator
+from nfs_ros.core.types import Dwell
+from nfs_ros.errors import EstimationError
+
+
+class SegmentationError(EstimationError):
+    """The streams cannot be segmented (samples pile up with no joint state covering them)."""
+
+
+@dataclass
+class _Segment:
+    t_start: float
+    t_end: float  # stamp of the latest joint state in the segment
+    angle: float
+    closed: bool = False
+    first_sample: float = math.nan  # stamps of the first and last gyro sample counted
+    last_sample: float = math.nan
+    accumulator: DwellAccumulator = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.accumulator = DwellAccumulator(self.angle)
+
+    def add(self, t: float, rate: float) -> None:
+        if self.accumulator.count == 0:
+            self.first_sample = t
+        self.last_sample = t
+        self.accumulator.add(t, rate)
+
+    def add_many(self, t: np.ndarray, rate: np.ndarray) -> None:
+        if self.accumulator.count == 0:
+            self.first_sample = float(t[0])
+        self.last_sample = float(t[-1])
+        self.accumulator.add_many(t, rate)
+
+
+class DwellSegmenter:
+    """Streaming dwell segmentation of joint states, gyro rates and tilt samples."""
+
+    def __init__(
+        self,
+        *,
+        settle_time: float,
+        tolerance: float = 1e-5,
+        min_dwell: float = 1.0,
+        max_pending: int = 200_000,
+        arw_floor: float = 0.0,
+        bias_instability_floor: float = 0.0,
+    ) -> None:
+        """Start with no data.
+
+        Args:
+            settle_time: s after a segment starts before its samples count.
+            tolerance: rad; a joint state further than this from the segment's first angle
+                starts a new segment.
+            min_dwell: s; segments with a shorter dwell are moves or pauses, not dwells.
+            max_pending: samples allowed to wait for a covering joint state.
+            arw_floor: configured ARW (rad/√s), floor of each dwell's noise estimate.
+            bias_instability_floor: configured bias instability (rad/s), likewise.
+        """
+        for name, value in (("settle_time", settle_time), ("tolerance", tolerance)):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        self.settle_time = float(settle_time)
+        self.tolerance = float(tolerance)
+        self.min_dwell = float(min_dwell)
+        self.max_pending = int(max_pending)
+        self._floors = (float(arw_floor), float(bias_instability_floor))
+        self._segments: deque[_Segment] = deque()  # not yet turned into dwells
+        self._pending_rates: deque[tuple[float, float]] = deque()
+        self._pending_tilt: deque[tuple[float, float, float]] = deque()
+        self._latest_joint: float | None = None
+        self._latest_rate = -math.inf
+        self._latest_tilt: float | None = None  # None: no tilt stream seen
+        self._dwells: list[Dwell] = []
+        self._skipped: list[str] = []
+        self._closed = False
+
+    # -- input ------------------------------------------------------------------------------
+
+    def feed_joint(self, t: float, angle: float) -> None:
+        """A turntable joint state (stamp s, angle rad), in stamp order."""
+        if self._closed:
+            raise SegmentationError("joint state fed after close()")
+        if not (math.isfinite(t) and math.isfinite(angle)):
+            raise SegmentationError(f"non-finite joint state t={t!r} angle={angle!r}")
+        if self._latest_joint is not None and t < self._latest_joint:
+            raise SegmentationError(
+                f"joint states out of order: {t:.6f} s after {self._latest_joint:.6f} s"
+            )
+        current = self._segments[-1] if self._segments else None
+        if current is not None and not current.closed:
+            if abs(angle - current.angle) <= self.tolerance:
+                current.t_end = t
+            else:
+                current.closed = True
+                self._segments.append(_Segment(t, t, float(angle)))
+        else:
+            self._segments.append(_Segment(t, t, float(angle)))
+        self._latest_joint = t
+        self._drain_pending()
+        self._finalize_ready()
+
+    def feed_rate(self, t: float, rate: float) -> None:
+        """One gyro sample (stamp s, rate rad/s), in stamp order."""
+        self._latest_rate = max(self._latest_rate, t)
+        if self._latest_joint is not None and t <= self._latest_joint:
+            self._route_rate(t, rate)
+        else:
+            self._pending_rates.append((t, rate))
+            self._check_pending()
+        self._finalize_ready()
+
+    def feed_rates(self, t: ArrayLike, rate: ArrayLike) -> None:
+        """Many gyro samples in stamp order (replay): routed in bulk where joints cover them."""
+        ts = np.asarray(t, dtype=float).ravel()
+        rs = np.asarray(rate, dtype=float).ravel()
+        if ts.shape != rs.shape:
+            raise ValueError("t and rate must have the same length")
+        if ts.size == 0:
+            return
+        covered = 0
+        if self._latest_joint is not None and not self._pending_rates:
+            covered = int(np.searchsorted(ts, self._latest_joint, side="right"))
+            for segment in self._segments:
+                lo = np.searchsorted(ts[:covered], segment.t_start + self.settle_time, "left")
+                hi = np.searchsorted(ts[:covered], segment.t_end, "right")
+                if hi > lo:
+                    segment.add_many(ts[lo:hi], rs[lo:hi])
+        self._latest_rate = max(self._latest_rate, float(ts[-1]))
+        self._pending_rates.extend(zip(ts[covered:].tolist(), rs[covered:].tolist(), strict=True))
+        self._check_pending()
+        self._finalize_ready()
+
+    def feed_tilt(self, t: float, roll: float, pitch: float) -> None:
+        """One inclinometer sample (stamp s, roll and pitch rad), in stamp order."""
+        self._latest_tilt = t if self._latest_tilt is None else max(self._latest_tilt, t)
+        if self._latest_joint is not None and t <= self._latest_joint:
+            self._route_tilt(t, roll, pitch)
+        else:
+            self._pending_tilt.append((t, roll, pitch))
+            self._check_pending()
+        self._finalize_ready()
+
+    def close(self) -> None:
+        """No more joint states: the open segment ends at its last joint state.
+
+        Samples stamped later are dropped; every dwell then becomes final. Call it once all
+        samples up to the last joint state have been fed (replay: at the end of the bag).
+        """
+        self._closed = True
+        if self._segments:
+            self._segments[-1].closed = True
+        self._pending_rates.clear()
+        self._pending_tilt.clear()
+        self._finalize_ready(force=True)
+
+    # -- output -----------------------------------------------------------------------------
+
+    @property
+    def dwells(self) -> list[Dwell]:
+        """Finished dwells, in the order measured."""
+        return list(self._dwells)
+
+    @property
+    def skipped(self) -> list[str]:
+        """Why stationary segments were not taken as dwells (for diagnostics)."""
+        return list(self._skipped)
+
+    @property
+    def open_dwell_duration(self) -> float:
+        """Seconds of samples counted so far in the open segment's dwell (0 when none)."""
+        if not self._segments or self._segments[-1].closed:
+            return 0.0
+        segment = self._segments[-1]
+        count = segment.accumulator.count
+        if count < 2:
+            return 0.0
+        return (segment.last_sample - segment.first_sample) * count / (count - 1)
+
+    @property
+    def open_angle(self) -> float | None:
+        """Angle of the open segment, None when there is none."""
+        if not self._segments or self._segments[-1].closed:
+            return None
+        return self._segments[-1].angle
+
+    @property
+    def open_scatter(self) -> float:
+        """Per-sample standard deviation of the open segment's dwell so far (NaN when short)."""
+        if not self._segments or self._segments[-1].closed:
+            return math.nan
+        return self._segments[-1].accumulator.std
+
+    @property
+    def latest_joint_stamp(self) -> float | None:
+        """Stamp of the latest joint state fed."""
+        return self._latest_joint
+
+    @property
+    def pending_count(self) -> int:
+        """Samples waiting for a joint state that covers them."""
+        return len(self._pending_rates) + len(self._pending_tilt)
+
+    # -- internals --------------------------------------------------------------------------
+
+    def _segment_at(self, t: float) -> _Segment | None:
+        # Few segments are open at once (usually one or two): a reverse scan is cheapest.
+        for segment in reversed(self._segments):
+            if segment.t_start <= t <= segment.t_end:
+                return segment
+            if t > segment.t_end:
+                return None
+        return None
+
+    def _route_rate(self, t: float, rate: float) -> None:
+        segment = self._segment_at(t)
+        if segment is not None and t >= segment.t_start + self.settle_time:
+            segment.add(t, rate)
+
+    def _route_tilt(self, t: float, roll: float, pitch: float) -> None:
+        segment = self._segment_at(t)
+        if segment is not None and t >= segment.t_start + self.settle_time:
+            segment.accumulator.add_tilt(roll, pitch)
+
+    def _drain_pending(self) -> None:
+        latest = self._latest_joint
+        assert latest is not None
+        while self._pending_rates and self._pending_rates[0][0] <= latest:
+            self._route_rate(*self._pending_rates.popleft())
+        while self._pending_tilt and self._pending_tilt[0][0] <= latest:
+            self._route_tilt(*self._pending_tilt.popleft())
+
+    def _check_pending(self) -> None:
+        if self.pending_count > self.max_pending:
+            raise SegmentationError(
+                f"{self.pending_count} samples wait for a turntable joint state: "
+                "the turntable stream has stalled"
+            )
+
+    def _finalize_ready(self, force: bool = False) -> None:
+        while self._segments and self._segments[0].closed:
+            segment = self._segments[0]
+            streams_past = self._latest_rate > segment.t_end and (
+                self._latest_tilt is None or self._latest_tilt > segment.t_end
+            )
+            if not (force or streams_past):
+                return
+            self._segments.popleft()
+            self._finish(segment)
+
+    def _finish(self, segment: _Segment) -> None:
+        accumulator = segment.accumulator
+        where = f"segment at {math.degrees(segment.angle):.3f} deg"
+        if accumulator.count < 2:
+            if segment.t_end - segment.t_start >= self.settle_time + self.min_dwell:
+                self._skipped.append(f"{where}: {accumulator.count} gyro samples")
+            return
+        dwell = accumulator.finish(*self._floors)
+        if dwell.duration < self.min_dwell:
+            self._skipped.append(f"{where}: dwell {dwell.duration:.3f} s < {self.min_dwell} s")
+            return
+        self._dwells.append(dwell)

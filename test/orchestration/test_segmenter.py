@@ -1,0 +1,143 @@
+"""The dwell-segmentation rule: same dwells whatever order the streams arrive in."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from nfs_ros.core.segmenter import DwellSegmenter, SegmentationError
+
+SETTLE = 0.5
+
+
+def schedule() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Joint states at 20 Hz: 0 rad for 6 s, a 1 s move, π for 6 s, a 0.3 s pause, home."""
+    t_joint = np.arange(0.0, 16.0, 0.05)
+    angle = np.zeros_like(t_joint)
+    moving = (t_joint > 6.0) & (t_joint < 7.0)
+    angle[moving] = (t_joint[moving] - 6.0) * math.pi
+    angle[(t_joint >= 7.0) & (t_joint < 13.0)] = math.pi
+    angle[(t_joint >= 13.0) & (t_joint < 13.3)] = 2.0  # a short stop, not a dwell
+    angle[t_joint >= 13.3] = 0.0
+    t_rate = np.arange(0.003, 16.0, 0.01)
+    rng = np.random.default_rng(7)
+    rate = np.where(np.interp(t_rate, t_joint, angle) > 1.5, -1e-5, 1e-5)
+    rate = rate + rng.normal(0.0, 1e-6, t_rate.size)
+    return t_joint, angle, t_rate, rate
+
+
+def replay_order(segmenter: DwellSegmenter) -> None:
+    t_joint, angle, t_rate, rate = schedule()
+    for t, a in zip(t_joint, angle, strict=True):
+        segmenter.feed_joint(float(t), float(a))
+    segmenter.feed_rates(t_rate, rate)
+    segmenter.close()
+
+
+def test_dwells_follow_the_rule() -> None:
+    segmenter = DwellSegmenter(settle_time=SETTLE, min_dwell=1.0)
+    replay_order(segmenter)
+    dwells = segmenter.dwells
+    assert [round(d.angle, 6) for d in dwells] == [0.0, round(math.pi, 6), 0.0]
+    first, second, last = dwells
+    assert first.t_start >= 0.0 + SETTLE and first.t_end <= 6.0
+    assert second.t_start >= 7.0 + SETTLE and second.t_end <= 12.95 + 1e-9
+    assert last.t_start >= 13.3 + SETTLE
+    assert first.mean_rate == pytest.approx(1e-5, abs=3e-7)
+    assert second.mean_rate == pytest.approx(-1e-5, abs=3e-7)
+    # The 0.3 s stop at 2 rad is not a dwell.
+    assert all(abs(d.angle - 2.0) > 1e-3 for d in dwells)
+
+
+def test_live_arrival_order_gives_identical_dwells() -> None:
+    """Rates arriving before the joint states that cover them (live) change nothing."""
+    t_joint, angle, t_rate, rate = schedule()
+    reference = DwellSegmenter(settle_time=SETTLE)
+    replay_order(reference)
+
+    live = DwellSegmenter(settle_time=SETTLE)
+    rng = random.Random(3)
+
+    def arrivals(stamps: np.ndarray, max_latency: float) -> list[float]:
+        # Random latency, but one publisher's messages stay in order (DDS reliable, one writer).
+        out, last = [], -math.inf
+        for t in stamps:
+            last = max(last, float(t) + rng.uniform(0.0, max_latency))
+            out.append(last)
+        return out
+
+    # Joint states reach the orchestrator up to 80 ms late, gyro samples up to 5 ms late.
+    events = [
+        (arrive, 0, float(t), float(a))
+        for arrive, t, a in zip(arrivals(t_joint, 0.08), t_joint, angle, strict=True)
+    ]
+    events += [
+        (arrive, 1, float(t), float(r))
+        for arrive, t, r in zip(arrivals(t_rate, 0.005), t_rate, rate, strict=True)
+    ]
+    for _, kind, t, value in sorted(events):
+        if kind == 0:
+            live.feed_joint(t, value)
+        else:
+            live.feed_rate(t, value)
+    live.close()
+    assert len(live.dwells) == len(reference.dwells) == 3
+    for got, want in zip(live.dwells, reference.dwells, strict=True):
+        assert got.sample_count == want.sample_count
+        assert got.t_start == want.t_start and got.t_end == want.t_end
+        assert got.mean_rate == pytest.approx(want.mean_rate, rel=1e-12, abs=1e-18)
+        assert got.mean_rate_variance == pytest.approx(want.mean_rate_variance, rel=1e-9)
+
+
+def test_open_dwell_duration_grows_then_resets_on_move() -> None:
+    segmenter = DwellSegmenter(settle_time=SETTLE)
+    for k in range(41):
+        t = k * 0.05
+        segmenter.feed_joint(t, 0.0)
+    for k in range(200):
+        segmenter.feed_rate(k * 0.01, 0.0)
+    assert segmenter.open_dwell_duration == pytest.approx(2.0 - SETTLE, abs=0.02)
+    assert segmenter.open_angle == 0.0
+    segmenter.feed_joint(2.05, 0.3)
+    assert segmenter.open_dwell_duration == 0.0
+
+
+def test_tilt_is_averaged_over_the_same_window() -> None:
+    segmenter = DwellSegmenter(settle_time=SETTLE)
+    for k in range(101):
+        segmenter.feed_joint(k * 0.05, 0.0)
+    for k in range(50):
+        t = k * 0.1
+        # the tilt during settling is off (the table still rings); it must not count
+        segmenter.feed_tilt(t, 0.01, 0.5 if t < SETTLE else 0.002)
+    segmenter.feed_rates(np.arange(0, 5, 0.01), np.zeros(500))
+    segmenter.close()
+    (dwell,) = segmenter.dwells
+    assert dwell.pitch == pytest.approx(0.002)
+    assert dwell.roll == pytest.approx(0.01)
+
+
+def test_stalled_turntable_stream_is_an_error() -> None:
+    segmenter = DwellSegmenter(settle_time=SETTLE, max_pending=100)
+    segmenter.feed_joint(0.0, 0.0)
+    with pytest.raises(SegmentationError, match="stalled"):
+        for k in range(1, 200):
+            segmenter.feed_rate(k * 0.01, 0.0)
+
+
+def test_jitter_within_tolerance_keeps_one_segment() -> None:
+    segmenter = DwellSegmenter(settle_time=SETTLE, tolerance=1e-4)
+    for k in range(101):
+        segmenter.feed_joint(k * 0.05, 5e-5 * (k % 2))
+    segmenter.feed_rates(np.arange(0, 5, 0.01), np.zeros(500))
+    segmenter.close()
+    assert len(segmenter.dwells) == 1
+
+
+def test_non_finite_joint_state_is_refused() -> None:
+    segmenter = DwellSegmenter(settle_time=SETTLE)
+    with pytest.raises(SegmentationError, match="non-finite"):
+        segmenter.feed_joint(0.0, math.nan)
