@@ -13,6 +13,7 @@ import errno
 import os
 import select
 import threading
+import time
 import tty
 
 from nfs_ros.errors import TransportError
@@ -31,6 +32,7 @@ class PtyPort:
         self._lock = threading.Lock()
         self._master = -1
         self._slave = -1
+        self.dropped_bytes = 0
         self.restore()
 
     @property
@@ -75,9 +77,14 @@ class PtyPort:
 
     close = vanish
 
-    def write(self, data: bytes) -> bool:
-        """Write all of ``data`` (the pty buffers a few kB); False when the port is vanished."""
+    def write(self, data: bytes, max_block: float = 0.01) -> bool:
+        """Write ``data``; False when the port is vanished.
+
+        Like a UART nobody drains, a full pty buffer does not stop the device: after waiting up to
+        ``max_block`` s the rest is dropped and counted in ``dropped_bytes``.
+        """
         view = memoryview(data)
+        deadline = time.monotonic() + max_block
         while view:
             with self._lock:
                 fd = self._master
@@ -93,7 +100,11 @@ class PtyPort:
                     raise
             view = view[n:]
             if view:
-                select.select([], [fd], [], 0.05)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.dropped_bytes += len(view)
+                    return True
+                select.select([], [fd], [], left)
         return True
 
     def read(self, timeout: float) -> bytes:
