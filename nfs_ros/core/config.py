@@ -1,0 +1,293 @@
+"""The orchestrator's parameters in one place: names, defaults, ranges, descriptions.
+
+The node declares exactly these (with their descriptions and ranges), `./nfs replay --params`
+reads the same YAML through :func:`load_orchestrator_params`, and both build the frozen
+:class:`OrchestratorConfig` from them, so live and replay cannot disagree on a default.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from nfs_ros.core.types import SCHEMES, ErrorModel
+from nfs_ros.errors import ConfigError
+
+NODE_NAME = "orchestrator"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One ROS parameter: name (dotted), default, inclusive range (None: open), description."""
+
+    name: str
+    default: float | int | bool | str
+    description: str
+    low: float | None = None
+    high: float | None = None
+    read_only: bool = False
+
+
+NAN = math.nan
+
+ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
+    # -- the error model (CONTRACT.md section 4); each a 1-sigma value where an uncertainty
+    ParamSpec(
+        "latitude_deg", NAN, "latitude in deg (NaN: use the NavSatFix topic 'fix')", -90.0, 90.0
+    ),
+    ParamSpec("latitude_sigma_deg", 0.01, "1-sigma error of the latitude used, deg", 0.0, 10.0),
+    ParamSpec("gyro.arw_deg_per_sqrt_h", 0.012, "gyro angle random walk, deg/sqrt(h)", 0.0, 10.0),
+    ParamSpec("gyro.bias_instability_deg_per_h", 0.05, "gyro bias instability, deg/h", 0.0, 100.0),
+    ParamSpec(
+        "gyro.rate_random_walk_deg_per_h_per_sqrt_h",
+        0.0,
+        "gyro rate random walk, deg/h/sqrt(h)",
+        0.0,
+        100.0,
+    ),
+    ParamSpec("gyro.scale_factor_error_ppm", 100.0, "1-sigma scale-factor error, ppm", 0.0, 1e5),
+    ParamSpec(
+        "tilt.sigma_deg", 0.005, "1-sigma error of the measured tilt per position, deg", 0.0, 5.0
+    ),
+    ParamSpec(
+        "turntable.index_sigma_deg",
+        0.005,
+        "1-sigma error of the turntable angle per position, deg",
+        0.0,
+        5.0,
+    ),
+    ParamSpec(
+        "boresight_offset_deg",
+        0.0,
+        "vehicle axis azimuth minus sensitive-axis azimuth at theta=0, deg",
+        -360.0,
+        360.0,
+    ),
+    # -- the sequence
+    ParamSpec("scheme", "four_position", f"default scheme: {', '.join(SCHEMES)}"),
+    ParamSpec("dwell_time", 30.0, "measuring time per main position, s", 0.5, 3600.0),
+    ParamSpec("settle_time", 2.0, "wait after a move before samples count, s", 0.0, 600.0),
+    ParamSpec("resolve_quadrant", True, "two-position schemes: add a short 90 deg position"),
+    ParamSpec("multi_position.count", 6, "positions of multi_position", 3, 72),
+    ParamSpec(
+        "min_dwell", 0.5, "stationary segments with a shorter dwell are ignored, s", 0.0, 600.0
+    ),
+    ParamSpec(
+        "stationary_tolerance_deg",
+        0.001,
+        "turntable angle change that ends a stationary segment, deg",
+        0.0,
+        1.0,
+    ),
+    ParamSpec("rotate_timeout", 60.0, "timeout of one turntable move, s", 0.1, 3600.0),
+    # -- guards
+    ParamSpec("stream_timeout", 1.0, "a stream silent this long fails the fix, s", 0.01, 60.0),
+    ParamSpec(
+        "gyro.expected_rate_hz",
+        0.0,
+        "expected gyro sample rate (0: not checked); below 90 % fails the fix",
+        0.0,
+        100000.0,
+    ),
+    ParamSpec("tilt.required", True, "refuse a fix without inclinometer data"),
+    ParamSpec("tilt.limit_deg", 3.0, "largest platform roll/pitch accepted, deg", 0.0, 45.0),
+    ParamSpec(
+        "disturbance.chunk_time",
+        1.0,
+        "length of the chunks whose means are compared within a dwell, s",
+        0.05,
+        60.0,
+    ),
+    ParamSpec(
+        "disturbance.threshold_sigma",
+        6.0,
+        "a chunk mean this many sigma from the dwell's other chunks aborts the fix",
+        2.0,
+        1000.0,
+    ),
+    ParamSpec(
+        "disturbance.tilt_change_deg",
+        0.02,
+        "a tilt change within a dwell beyond this aborts the fix, deg",
+        0.0,
+        10.0,
+    ),
+    # -- output
+    ParamSpec(
+        "frame_id", "base_link", "frame_id of the published fix (vehicle frame)", read_only=True
+    ),
+    ParamSpec("record", True, "record every fix as a rosbag2 MCAP bag"),
+    ParamSpec("bag_dir", "bags", "directory of the recorded bags"),
+)
+
+PARAM_SPECS: dict[str, ParamSpec] = {spec.name: spec for spec in ORCHESTRATOR_PARAMS}
+
+
+@dataclass(frozen=True)
+class OrchestratorConfig:
+    """The orchestrator's parameters, validated, in the units of their names."""
+
+    latitude_deg: float
+    latitude_sigma_deg: float
+    arw_deg_per_sqrt_h: float
+    bias_instability_deg_per_h: float
+    rate_random_walk_deg_per_h_per_sqrt_h: float
+    scale_factor_error_ppm: float
+    tilt_sigma_deg: float
+    index_sigma_deg: float
+    boresight_offset_deg: float
+    scheme: str
+    dwell_time: float
+    settle_time: float
+    resolve_quadrant: bool
+    multi_position_count: int
+    min_dwell: float
+    stationary_tolerance_deg: float
+    rotate_timeout: float
+    stream_timeout: float
+    expected_rate_hz: float
+    tilt_required: bool
+    tilt_limit_deg: float
+    disturbance_chunk_time: float
+    disturbance_threshold_sigma: float
+    disturbance_tilt_change_deg: float
+    frame_id: str
+    record: bool
+    bag_dir: str
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> OrchestratorConfig:
+        """Build from dotted parameter names; missing names take their defaults.
+
+        Raises:
+            ConfigError: an unknown name, a wrong type, or a value out of its range.
+        """
+        unknown = sorted(set(values) - set(PARAM_SPECS) - IGNORED_KEYS)
+        if unknown:
+            raise ConfigError(f"unknown orchestrator parameter(s): {', '.join(unknown)}")
+        merged: dict[str, Any] = {
+            spec.name: _checked(spec, values.get(spec.name, spec.default))
+            for spec in ORCHESTRATOR_PARAMS
+        }
+        if merged["scheme"] not in SCHEMES:
+            raise ConfigError(f"scheme {merged['scheme']!r} unknown; known: {', '.join(SCHEMES)}")
+        return cls(**{_field_name(name): value for name, value in merged.items()})
+
+    def error_model(self) -> ErrorModel:
+        """The error model of these parameters, in SI."""
+        return ErrorModel.from_params(
+            latitude_sigma_deg=self.latitude_sigma_deg,
+            arw_deg_per_sqrt_h=self.arw_deg_per_sqrt_h,
+            bias_instability_deg_per_h=self.bias_instability_deg_per_h,
+            scale_factor_error_ppm=self.scale_factor_error_ppm,
+            tilt_sigma_deg=self.tilt_sigma_deg,
+            index_sigma_deg=self.index_sigma_deg,
+            rate_random_walk_deg_per_h_per_sqrt_h=self.rate_random_walk_deg_per_h_per_sqrt_h,
+        )
+
+    @property
+    def latitude(self) -> float | None:
+        """Configured latitude (rad), None when not set."""
+        return math.radians(self.latitude_deg) if math.isfinite(self.latitude_deg) else None
+
+
+def _field_name(param: str) -> str:
+    """Dataclass field of a parameter: the dotted name with the group dropped where the rest
+    says it already (gyro.arw_deg_per_sqrt_h -> arw_deg_per_sqrt_h), else dots as underscores."""
+    group, _, rest = param.rpartition(".")
+    if group in ("gyro", "turntable") and rest != "expected_rate_hz":
+        return rest
+    if param == "gyro.expected_rate_hz":
+        return "expected_rate_hz"
+    return param.replace(".", "_")
+
+
+# Keys the drivers' or the simulator's parameters may share in a `/**` file.
+IGNORED_KEYS = frozenset({"use_sim_time"})
+
+
+def _checked(spec: ParamSpec, value: Any) -> float | int | bool | str:
+    kind = type(spec.default)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{spec.name} must be true or false, got {value!r}")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{spec.name} must be a string, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{spec.name} must be a number, got {value!r}")
+    number: float | int = int(value) if kind is int else float(value)
+    if kind is int and number != value:
+        raise ConfigError(f"{spec.name} must be a whole number, got {value!r}")
+    if math.isnan(number) and spec.name == "latitude_deg":
+        return number  # NaN means "not set" for the latitude only
+    if not math.isfinite(number):
+        raise ConfigError(f"{spec.name} must be finite, got {value!r}")
+    if (spec.low is not None and number < spec.low) or (
+        spec.high is not None and number > spec.high
+    ):
+        raise ConfigError(f"{spec.name}={number} outside [{spec.low}, {spec.high}]")
+    return number
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested YAML mappings to dotted names: {'gyro': {'arw': 1}} -> {'gyro.arw': 1}."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, f"{name}."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def load_params_file(path: Path, node_name: str) -> dict[str, Any]:
+    """The dotted parameters of ``node_name`` in a ROS parameter YAML.
+
+    Accepts the node name (with or without a namespace, e.g. ``/nfs/orchestrator``) or ``/**``
+    as the top key; node-specific values override ``/**`` ones.
+
+    Raises:
+        ConfigError: missing or unreadable file, or no ros__parameters for the node.
+    """
+    import yaml
+
+    try:
+        document = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read parameter file {path}: {exc.strerror}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"parameter file {path} is not valid YAML: {exc}") from exc
+    if not isinstance(document, Mapping):
+        raise ConfigError(f"parameter file {path} has no top-level mapping")
+    found: dict[str, Any] = {}
+    matched = False
+    for key in sorted(document, key=lambda k: k != "/**"):  # '/**' first, node keys override
+        if key == "/**" or str(key).rstrip("/").split("/")[-1] == node_name:
+            section = document[key]
+            params = section.get("ros__parameters") if isinstance(section, Mapping) else None
+            if not isinstance(params, Mapping):
+                raise ConfigError(f"{path}: '{key}' has no ros__parameters mapping")
+            found.update(flatten(params))
+            matched = True
+    if not matched:
+        raise ConfigError(f"{path}: no '{node_name}' or '/**' section")
+    return found
+
+
+def load_orchestrator_params(path: Path | None) -> OrchestratorConfig:
+    """The orchestrator's configuration from a parameter file (None: all defaults).
+
+    Keys of other nodes in a shared ``/**`` section (``sim.*``, ``port``...) are ignored.
+    """
+    if path is None:
+        return OrchestratorConfig.from_mapping({})
+    values = load_params_file(path, NODE_NAME)
+    own = {k: v for k, v in values.items() if k in PARAM_SPECS}
+    return OrchestratorConfig.from_mapping(own)
