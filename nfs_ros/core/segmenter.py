@@ -127,7 +127,7 @@ class DwellSegmenter:
         self._latest_rate = max(self._latest_rate, t)
         if self._latest_joint is not None and t <= self._latest_joint:
             self._route_rate(t, rate)
-        else:
+        elif not self._closed:
             self._pending_rates.append((t, rate))
             self._check_pending()
         self._finalize_ready()
@@ -149,6 +149,8 @@ class DwellSegmenter:
                 if hi > lo:
                     segment.add_many(ts[lo:hi], rs[lo:hi])
         self._latest_rate = max(self._latest_rate, float(ts[-1]))
+        if self._closed:
+            return
         self._pending_rates.extend(zip(ts[covered:].tolist(), rs[covered:].tolist(), strict=True))
         self._check_pending()
         self._finalize_ready()
@@ -158,22 +160,28 @@ class DwellSegmenter:
         self._latest_tilt = t if self._latest_tilt is None else max(self._latest_tilt, t)
         if self._latest_joint is not None and t <= self._latest_joint:
             self._route_tilt(t, roll, pitch)
-        else:
+        elif not self._closed:
             self._pending_tilt.append((t, roll, pitch))
             self._check_pending()
         self._finalize_ready()
 
-    def close(self) -> None:
+    def close(self, *, wait_for_streams: bool = False) -> None:
         """No more joint states: the open segment ends at its last joint state.
 
-        Samples stamped later are dropped; every dwell then becomes final. Call it once all
-        samples up to the last joint state have been fed (replay: at the end of the bag).
+        Samples stamped later are dropped. Replay calls it at the end of the bag and every
+        dwell becomes final at once. Live, ``wait_for_streams=True`` lets samples still in
+        flight (stamped up to that joint state) arrive: a dwell becomes final once the streams
+        pass its end, or at :meth:`finalize`.
         """
         self._closed = True
         if self._segments:
             self._segments[-1].closed = True
         self._pending_rates.clear()
         self._pending_tilt.clear()
+        self._finalize_ready(force=not wait_for_streams)
+
+    def finalize(self) -> None:
+        """Make every closed segment final now, whatever the streams have delivered."""
         self._finalize_ready(force=True)
 
     # -- output -----------------------------------------------------------------------------
@@ -198,6 +206,18 @@ class DwellSegmenter:
         if count < 2:
             return 0.0
         return (segment.last_sample - segment.first_sample) * count / (count - 1)
+
+    @property
+    def open_dwell_start(self) -> float | None:
+        """Stamp from which the open segment's samples count (t_s + settle), None when none."""
+        if not self._segments or self._segments[-1].closed:
+            return None
+        return self._segments[-1].t_start + self.settle_time
+
+    @property
+    def waiting_segments(self) -> int:
+        """Closed segments not yet final (their streams have not passed their end)."""
+        return sum(1 for segment in self._segments if segment.closed)
 
     @property
     def open_angle(self) -> float | None:
