@@ -40,7 +40,9 @@ ALL_TAUS_MAX_SAMPLES = 200_000  # "all" costs O(n²): refuse it beyond this
 _CHUNK = 1 << 15  # 256 KiB of float64: the work buffer stays in cache
 _NOISE_ID_MAX_POINTS = 1 << 17  # enough averages to identify a noise type, bounded work
 _NOISE_ID_MIN_POINTS = 30  # SP 1065: the lag-1 ACF needs about 30 averages
-_RRW_MIN_EDF = 10.0  # the +½ line is read only from points this well determined, when any exist
+# the flat minimum and the +½ line are read only from points this well determined (σ known to
+# ±10 %, 1/√(2·50)) when there are any: picking the lowest of noisy points would bias them low
+_READ_MIN_EDF = 50.0
 
 # schemes predicted by predict_heading_sigma (names as nfs_ros.core.types.SCHEMES)
 PREDICTED_SCHEMES = (
@@ -621,13 +623,20 @@ def read_noise_terms(curve: AllanCurve) -> NoiseTerms:
       (N = σ(τ)·√τ at the tangent point).
     - Bias instability B: the minimum of the curve / 0.664.
     - RRW K: the +½ line tangent to the curve right of its minimum, read at τ = 3 s
-      (K = σ(τ)·√(3/τ)), from points with EDF ≥ 10 when there are any.
+      (K = σ(τ)·√(3/τ)).
+
+    The minimum and the +½ tangent are taken among points with EDF ≥ 50 when there are any.
+    Every other noise adds variance, so where the terms' regions overlap these readings are
+    upper bounds (the model fit is then the better figure).
     """
     if curve.tau.size < 2:
         raise EstimationError("reading noise terms needs an Allan curve of at least 2 points")
     tau, adev = curve.tau, curve.adev
-    k_min = int(np.argmin(adev))
     index = np.arange(tau.size)
+    solid = curve.edf >= _READ_MIN_EDF
+    if not np.any(solid):
+        solid = np.ones(tau.size, dtype=bool)
+    k_min = int(index[solid][np.argmin(adev[solid])])
     arw = _line_reading(curve, adev * np.sqrt(tau), index <= k_min, -0.5)
     bias = _line_reading(curve, adev / BIAS_INSTABILITY_FACTOR, index == k_min, 0.0)
     bias = LineReading(
@@ -638,8 +647,8 @@ def read_noise_terms(curve: AllanCurve) -> NoiseTerms:
         observed=bias.observed and 0 < k_min < tau.size - 1,
     )
     right = index >= k_min
-    if np.any(right & (curve.edf >= _RRW_MIN_EDF)):
-        right &= curve.edf >= _RRW_MIN_EDF
+    if np.any(right & solid):
+        right &= solid
     rrw = _line_reading(curve, adev * np.sqrt(3.0 / tau), right, 0.5)
     return NoiseTerms(
         arw=arw, bias_instability=bias, rate_random_walk=rrw, fit=fit_noise_model(curve)
