@@ -258,11 +258,22 @@ def _bias_cov(b: BatchInput, errors: ErrorModel) -> Array:
     return out
 
 
+def _phi(z: Array) -> Array:
+    """Standard normal CDF (Abramowitz–Stegun 7.1.26 erf, |error| < 1.5e-7)."""
+    x = np.abs(z) / math.sqrt(2.0)
+    t = 1.0 / (1.0 + 0.3275911 * x)
+    poly = t * (
+        0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))
+    )
+    erf = 1.0 - poly * np.exp(-x * x)
+    return np.asarray(0.5 * (1.0 + np.sign(z) * erf))
+
+
 def _exact_arccos(
     c: Array, var_c: Array, s_hat: Array, var_s: Array, sign: Array, has_quadrant: bool
 ) -> Array:
     """E[(ψ − ψ̂)²] under the posterior of ψ = γ − θ_ref given ĉ ~ N(cos ψ, var_c), the quadrant
-    evidence ŝ ~ N(sin ψ, var_s) (when present) and a uniform prior on ψ; ψ̂ = sign·arccos ĉ.
+    evidence (the sign of ŝ, ŝ ~ N(sin ψ, var_s), when present) and a uniform prior on ψ; ψ̂ = sign·arccos ĉ.
     Without quadrant data the chosen branch only (ambiguous fix)."""
     sc = np.sqrt(var_c)
     lo = np.arccos(np.clip(c + 8 * sc, -1, 1))
@@ -272,11 +283,15 @@ def _exact_arccos(
     logl = -((np.cos(psi) - c[:, None]) ** 2) / (2 * var_c[:, None])
     psi_hat = (sign * np.arccos(np.clip(c, -1, 1)))[:, None]
     if has_quadrant:
-        lp = logl - (np.sin(psi) - s_hat[:, None]) ** 2 / (2 * var_s[:, None])
-        lm = logl - (-np.sin(psi) - s_hat[:, None]) ** 2 / (2 * var_s[:, None])
+        # only the sign of ŝ is used by the estimator, so only its evidence enters here
+        z = np.sign(s_hat)[:, None] * np.sin(psi) / np.sqrt(var_s)[:, None]
+        lp = logl + np.log(np.maximum(_phi(z), 1e-300))
+        lm = logl + np.log(np.maximum(_phi(-z), 1e-300))
         m = np.maximum(lp.max(axis=1), lm.max(axis=1))[:, None]
         wp, wm = np.exp(lp - m), np.exp(lm - m)
-        num = (wp * (psi - psi_hat) ** 2).sum(axis=1) + (wm * (-psi - psi_hat) ** 2).sum(axis=1)
+        num = (wp * wrap_pi(psi - psi_hat) ** 2).sum(axis=1) + (
+            wm * wrap_pi(-psi - psi_hat) ** 2
+        ).sum(axis=1)
         return np.asarray(num / (wp.sum(axis=1) + wm.sum(axis=1)))
     wts = np.exp(logl - logl.max(axis=1, keepdims=True))
     return np.asarray((wts * (psi - np.abs(psi_hat)) ** 2).sum(axis=1) / wts.sum(axis=1))
@@ -373,7 +388,8 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
         reliable = (exact <= NONLINEAR_RATIO * lin) & (
             np.sqrt(sin2) >= SIN_SIGMAS * np.sqrt(var_c)
         )
-        variance = np.where(reliable, lin, np.maximum(exact, 0.0))
+        # at the singular edge ψ² ≈ 2(1 − c): an error of ~σ_c in c costs ~2σ_c in ψ²
+        variance = np.where(reliable, lin, np.maximum(exact, 2.0 * np.sqrt(var_c)))
         scale = variance / var_c
         budget = {k: budget_c[k] * scale for k in BUDGET_KEYS}
         ambiguous = np.full(r, not has_q)
