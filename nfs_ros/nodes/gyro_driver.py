@@ -1,0 +1,189 @@
+"""gyro_driver: KVH DSP-1760 on a serial port -> ``gyro/rate`` (sensor_msgs/Imu), lifecycle node.
+
+Configure opens the port and (with ``configure_device``) sends the ``=config``/``=rotfmt``/
+``=rotunits``/``=dr`` commands; activate starts publishing; cleanup closes the port. A reader
+thread decodes the stream; the two invalid frames after each configuration command and any frame
+with the axis's status bit clear are counted and not published. Sequence gaps are counted as lost
+samples. Each sample is stamped with its arrival time, back-dated within a chunk by the frame
+period, so a burst keeps its spacing.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+
+from nfs_ros.core.units import deg_per_sqrt_h_to_rad_per_sqrt_s
+from nfs_ros.errors import ConfigError, ProtocolError
+from nfs_ros.nodes.convert import imu_from_rate
+from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
+from nfs_ros.protocols import kvh
+from nfs_ros.transport.serial_port import SerialTransport
+
+PROTOCOLS = ("kvh_dsp1760",)
+
+
+@dataclass(frozen=True, slots=True)
+class GyroDriverConfig:
+    """The gyro driver's parameters, read once on configure."""
+
+    frame_id: str
+    output: kvh.KvhOutputConfig
+    configure_device: bool
+    rate_variance: float  # (rad/s)², per sample
+
+
+class GyroDriver(SerialDriverNode):
+    """The gyro driver node."""
+
+    device_name = "KVH DSP-1760 FOG"
+
+    def __init__(
+        self,
+        node_name: str = "gyro_driver",
+        *,
+        parameter_overrides: Sequence[Parameter] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """Declare the parameters (nothing is opened until configure)."""
+        super().__init__(
+            node_name,
+            default_baud=921600,
+            default_protocol="kvh_dsp1760",
+            default_frame_id="nfs_gyro",
+            parameter_overrides=parameter_overrides,
+            **kwargs,
+        )
+        self.declare("data_rate_hz", 1000, "frames per second (=dr)", int_range=(1, 1000))
+        self.declare(
+            "rotation_format",
+            "RATE",
+            "gyro field holds RATE or incremental angle DELTA",
+            choices=("RATE", "DELTA"),
+        )
+        self.declare("rotation_units", "RAD", "gyro field unit", choices=("RAD", "DEG"))
+        self.declare("axis", 2, "gyro field of the sensitive axis (DSP-1760: 2)", int_range=(0, 2))
+        self.declare(
+            "scale_factor", 1.0, "nominal scale factor applied to the rate", float_range=(0.5, 2.0)
+        )
+        self.declare(
+            "configure_device",
+            True,
+            "send the =config/=dr/=rotfmt/=rotunits commands on configure",
+        )
+        self.declare(
+            "arw_deg_per_sqrt_h",
+            0.012,
+            "angle random walk, °/√h: gives the per-sample variance",
+            float_range=(0.0, 100.0),
+        )
+        self.config: GyroDriverConfig | None = None
+        self._decoder = kvh.KvhDecoder()
+        self._lock = threading.Lock()
+        self._pub: Any = None
+        self.samples = 0
+        self.invalid_frames = 0
+
+    def read_config(self) -> None:
+        if self.choice("protocol", PROTOCOLS) != "kvh_dsp1760":
+            raise ConfigError("unsupported protocol")
+        rate = int(self.param("data_rate_hz"))
+        if rate not in kvh.DATA_RATES_HZ:
+            raise ConfigError(f"data_rate_hz={rate} not one of {kvh.DATA_RATES_HZ}")
+        try:
+            output = kvh.KvhOutputConfig(
+                rotation_format=kvh.RotationFormat(
+                    self.choice("rotation_format", ("RATE", "DELTA"))
+                ),
+                rotation_units=kvh.RotationUnits(self.choice("rotation_units", ("RAD", "DEG"))),
+                data_rate_hz=rate,
+                axis=int(self.param("axis")),
+                scale_factor=finite("scale_factor", self.param("scale_factor")),
+            )
+        except ProtocolError as exc:
+            raise ConfigError(str(exc)) from exc
+        arw = float(
+            deg_per_sqrt_h_to_rad_per_sqrt_s(
+                finite("arw_deg_per_sqrt_h", self.param("arw_deg_per_sqrt_h"))
+            )
+        )
+        self.config = GyroDriverConfig(
+            frame_id=str(self.param("frame_id")),
+            output=output,
+            configure_device=bool(self.param("configure_device")),
+            rate_variance=arw * arw * rate,
+        )
+
+    def expected_rate_hz(self) -> float:
+        return float(self.config.output.data_rate_hz) if self.config else 0.0
+
+    def silence_timeout(self) -> float:
+        return max(0.5, 5.0 / self.expected_rate_hz()) if self.config else 1.0
+
+    def create_endpoints(self) -> None:
+        self._pub = self.create_publisher(Imu, "gyro/rate", qos_profile_sensor_data)
+
+    def destroy_endpoints(self) -> None:
+        if self._pub is not None:
+            self.destroy_publisher(self._pub)
+            self._pub = None
+
+    def configure_device(self, transport: SerialTransport) -> None:
+        with self._lock:
+            self._decoder.reset_sequence()
+        if self.config is not None and self.config.configure_device:
+            for cmd in kvh.configuration_sequence(self.config.output):
+                transport.write(cmd)
+
+    def on_bytes(self, data: bytes, t_monotonic: float) -> None:
+        cfg = self.config
+        if cfg is None:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        with self._lock:
+            frames = self._decoder.feed(data)
+        if not frames:
+            return
+        period_ns = round(1e9 / cfg.output.data_rate_hz)
+        n = len(frames)
+        published = 0
+        for i, frame in enumerate(frames):
+            rate = cfg.output.rate(frame)
+            if math.isnan(rate):
+                self.invalid_frames += 1
+                continue
+            if self.active and self._pub is not None:
+                stamp = now_ns - (n - 1 - i) * period_ns
+                self._pub.publish(imu_from_rate(rate, cfg.rate_variance, stamp, cfg.frame_id))
+                published += 1
+        self.samples += published
+        if self.diagnostics is not None and published:
+            self.diagnostics.tick(published)
+
+    def diagnostic_values(self) -> dict[str, object]:
+        d = self._decoder
+        return {
+            "frames": d.frames,
+            "samples_published": self.samples,
+            "crc_errors": d.crc_errors,
+            "discarded_bytes": d.discarded_bytes,
+            "sequence_gaps": d.sequence_gaps,
+            "lost_samples": d.lost_samples,
+            "invalid_frames": self.invalid_frames,
+        }
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point ``gyro_driver``."""
+    return run_node(GyroDriver, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,301 @@
+"""Shared pieces of the three serial-device lifecycle nodes and their Jazzy-style main().
+
+``SerialDriverNode`` owns the transport, the diagnostics and the lifecycle transitions: open the
+port on configure (FAILURE with the logged reason if it cannot), publish on activate, close on
+cleanup and shutdown. Subclasses add their parameters, protocol and topics. ``run_node`` is the
+``main()`` of every driver; ``create_node`` builds one in-process (the bringup).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+
+from nfs_ros.errors import ConfigError, NfsError, TransportError
+from nfs_ros.nodes.diagnostics import ERROR, OK, DeviceDiagnostics
+from nfs_ros.transport.serial_port import LinkState, SerialConfig, SerialTransport
+
+
+class SerialDriverNode(LifecycleNode):
+    """Base of gyro_driver, inclinometer_driver and turntable."""
+
+    #: human-readable device name for diagnostics
+    device_name = "device"
+
+    def __init__(
+        self,
+        node_name: str,
+        *,
+        default_baud: int,
+        default_protocol: str,
+        default_frame_id: str,
+        parameter_overrides: Sequence[Parameter] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """Declare the common parameters (port, baud, protocol, frame_id are read-only)."""
+        super().__init__(node_name, parameter_overrides=list(parameter_overrides or []), **kwargs)
+        self.declare(
+            "port", "", "serial device path or pyserial URL (socket://, loop://)", read_only=True
+        )
+        self.declare(
+            "baud", default_baud, "line rate, baud", read_only=True, int_range=(50, 4_000_000)
+        )
+        self.declare("protocol", default_protocol, "device protocol", read_only=True)
+        self.declare(
+            "frame_id", default_frame_id, "frame_id of the published messages", read_only=True
+        )
+        self.declare(
+            "autostart",
+            True,
+            "configure and activate at start-up (no lifecycle manager)",
+            read_only=True,
+        )
+        self.declare(
+            "reconnect_max",
+            2.0,
+            "s, longest wait between reopen attempts",
+            float_range=(0.01, 60.0),
+        )
+        self.declare("read_timeout", 0.05, "s, longest blocking read", float_range=(0.001, 5.0))
+        self.transport: SerialTransport | None = None
+        self.diagnostics: DeviceDiagnostics | None = None
+        self.active = False
+
+    # ---- parameters ----
+
+    def declare(
+        self,
+        name: str,
+        default: Any,
+        description: str,
+        *,
+        read_only: bool = False,
+        float_range: tuple[float, float] | None = None,
+        int_range: tuple[int, int] | None = None,
+        choices: Sequence[str] = (),
+    ) -> None:
+        """Declare one parameter with its description and range."""
+        desc = ParameterDescriptor(description=description, read_only=read_only)
+        if choices:
+            desc.additional_constraints = "one of: " + ", ".join(choices)
+        if float_range is not None:
+            desc.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(float_range[0]), to_value=float(float_range[1])
+                )
+            ]
+        if int_range is not None:
+            desc.integer_range = [
+                IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)
+            ]
+        self.declare_parameter(name, default, desc)
+
+    def param(self, name: str) -> Any:
+        """Current value of a declared parameter."""
+        return self.get_parameter(name).value
+
+    def choice(self, name: str, choices: Sequence[str]) -> str:
+        """A string parameter that must be one of ``choices``.
+
+        Raises:
+            ConfigError: it is not.
+        """
+        value = str(self.param(name))
+        if value not in choices:
+            raise ConfigError(f"parameter {name}={value!r} not one of {list(choices)}")
+        return value
+
+    def serial_config(self) -> SerialConfig:
+        """The transport settings from the parameters.
+
+        Raises:
+            ConfigError: no port given.
+            TransportError: a value is out of range.
+        """
+        port = str(self.param("port"))
+        if not port:
+            raise ConfigError("parameter 'port' is empty: give a device path or pyserial URL")
+        reconnect_max = float(self.param("reconnect_max"))
+        return SerialConfig(
+            port=port,
+            baud=int(self.param("baud")),
+            read_timeout=float(self.param("read_timeout")),
+            reconnect_min=min(0.05, reconnect_max),
+            reconnect_max=reconnect_max,
+        )
+
+    # ---- hooks for subclasses ----
+
+    def read_config(self) -> None:
+        """Read the parameters into the subclass's frozen config (raise ConfigError if bad)."""
+
+    def expected_rate_hz(self) -> float:
+        """Samples per second expected while active."""
+        return 0.0
+
+    def on_bytes(self, data: bytes, t_monotonic: float) -> None:
+        """Bytes from the device (reader thread)."""
+
+    def configure_device(self, transport: SerialTransport) -> None:
+        """Send set-up commands after (re)opening the port (raise TransportError on failure)."""
+
+    def create_endpoints(self) -> None:
+        """Create publishers, services, timers (on configure)."""
+
+    def destroy_endpoints(self) -> None:
+        """Undo create_endpoints (on cleanup)."""
+
+    def diagnostic_values(self) -> dict[str, object]:
+        """Counters for /diagnostics."""
+        return {}
+
+    def silence_timeout(self) -> float:
+        """s without samples while active that is an error."""
+        return 1.0
+
+    # ---- transport callbacks ----
+
+    def _on_link(self, state: LinkState, reason: str) -> None:
+        if self.diagnostics is None:
+            return
+        if state is LinkState.RECONNECTING:
+            self.get_logger().error(f"{reason}; reconnecting")
+            self.diagnostics.set_state(ERROR, f"{reason}; reconnecting")
+        elif state is LinkState.CONNECTED:
+            self.diagnostics.set_state(OK, f"{reason}")
+
+    def _on_reconnect(self, transport: SerialTransport) -> None:
+        self.get_logger().info(f"{transport.config.port} is back")
+        self.configure_device(transport)
+
+    def link_values(self) -> dict[str, object]:
+        """Transport counters for /diagnostics."""
+        if self.transport is None:
+            return {}
+        s = self.transport.stats()
+        return {
+            "link": self.transport.state.value,
+            "bytes_read": s.bytes_read,
+            "reconnects": s.reconnects,
+            "disconnects": s.disconnects,
+            "failed_opens": s.failed_opens,
+            "last_error": s.last_error,
+        }
+
+    # ---- lifecycle ----
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.read_config()
+            cfg = self.serial_config()
+            transport = SerialTransport(cfg, self.on_bytes, self._on_link, self._on_reconnect)
+            transport.open()
+        except (NfsError, ValueError) as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        self.transport = transport
+        self.diagnostics = DeviceDiagnostics(
+            self,
+            name=f"{self.get_name()}: {self.device_name}",
+            hardware_id=cfg.port,
+            expected_rate_hz=self.expected_rate_hz(),
+            silence_timeout=self.silence_timeout(),
+            values=lambda: {**self.diagnostic_values(), **self.link_values()},
+        )
+        self.diagnostics.set_state(OK, f"opened {cfg.port}")
+        try:
+            self.create_endpoints()
+            transport.start()
+            self.configure_device(transport)
+        except (NfsError, ValueError) as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            self._teardown()
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info(f"configured on {cfg.port}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        if self.diagnostics is not None:
+            self.diagnostics.expect_samples(True)
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        if self.diagnostics is not None:
+            self.diagnostics.expect_samples(False)
+        return super().on_deactivate(state)
+
+    def _teardown(self) -> None:
+        self.active = False
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None
+        self.destroy_endpoints()
+        if self.diagnostics is not None:
+            self.diagnostics.destroy()
+            self.diagnostics = None
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self) -> None:
+        """Close the port before the node goes."""
+        self._teardown()
+        super().destroy_node()
+
+    def start(self) -> bool:
+        """Configure and activate (what ``autostart`` does); False if a transition failed."""
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return False
+        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+
+
+def run_node(node_cls: Callable[[], SerialDriverNode], args: Sequence[str] | None = None) -> int:
+    """The main() of a driver: init, build, autostart, spin, clean up (Jazzy style)."""
+    rclpy.init(args=list(args) if args is not None else sys.argv)
+    node = None
+    code = 0
+    try:
+        node = node_cls()
+        executor = MultiThreadedExecutor()
+        executor.add_node(node)
+        if bool(node.param("autostart")) and not node.start():
+            node.get_logger().error("start-up failed; staying unconfigured (see the reason above)")
+            code = 1
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def finite(name: str, value: float) -> float:
+    """``value`` as float, or ConfigError naming the parameter when NaN/inf."""
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"parameter {name}={value} must be finite")
+    return value
+
+
+__all__ = ["SerialDriverNode", "TransportError", "finite", "run_node"]
