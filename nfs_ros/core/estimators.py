@@ -272,9 +272,9 @@ def _phi(z: Array) -> Array:
 def _exact_arccos(
     c: Array, var_c: Array, s_hat: Array, var_s: Array, sign: Array, has_quadrant: bool
 ) -> Array:
-    """E[(ψ − ψ̂)²] under the posterior of ψ = γ − θ_ref given ĉ ~ N(cos ψ, var_c), the quadrant
-    evidence (the sign of ŝ, ŝ ~ N(sin ψ, var_s), when present) and a uniform prior on ψ; ψ̂ = sign·arccos ĉ.
-    Without quadrant data the chosen branch only (ambiguous fix)."""
+    """E[(ψ − ψ̂)²] under the posterior of ψ = γ − θ_ref given ĉ ~ N(cos ψ, var_c), the
+    quadrant evidence (the sign of ŝ, ŝ ~ N(sin ψ, var_s), when present) and a uniform prior
+    on ψ; ψ̂ = sign·arccos ĉ. Without quadrant data the chosen branch only (ambiguous fix)."""
     sc = np.sqrt(var_c)
     lo = np.arccos(np.clip(c + 8 * sc, -1, 1))
     hi = np.arccos(np.clip(c - 8 * sc, -1, 1))
@@ -303,7 +303,7 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
     Rows that cannot be solved have valid = False and a reason; solve() raises for them.
     """
     kind = "cos" if scheme in ("two_position", "symmetric_two_position") else "ls"
-    r, n = b.theta.shape
+    r = b.theta.shape[0]
     tmid = 0.5 * (b.t_start + b.t_end)
     noise_var = _noise_variance(b, errors)
     w = 1.0 / np.maximum(noise_var, 1e-40)
@@ -375,7 +375,7 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
             + np.sin(b.latitude)[:, None] * np.sin(b.alpha)
         )
         budget_c = _budget(jac, earth, noise_var, cb, b, errors)
-        var_c = np.maximum(sum(budget_c.values()), _MIN_VARIANCE)  # type: ignore[arg-type]
+        var_c = np.maximum(sum(budget_c.values()), _MIN_VARIANCE)
         sin2 = 1.0 - np.clip(c, -1, 1) ** 2
         lin = var_c / np.maximum(sin2, 1e-300)
         exact = np.maximum(_exact_arccos(c, var_c, s_hat, var_s, sign, has_q), _MIN_VARIANCE)
@@ -423,7 +423,7 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
         )
         cb = _bias_cov(b, errors)
         budget = _budget(jac, earth, noise_var, cb, b, errors)
-        variance = np.maximum(sum(budget.values()), _MIN_VARIANCE)  # type: ignore[arg-type]
+        variance = np.maximum(sum(budget.values()), _MIN_VARIANCE)
         budget["noise"] = budget["noise"] + (variance - sum(budget.values()))  # the floor
         reliable = np.ones(r, dtype=bool)
         ambiguous = np.zeros(r, dtype=bool)
