@@ -30,3 +30,7 @@ class BagError(NfsError):
 
 class ConfigError(NfsError):
     """A parameter or a request is out of range or malformed."""
+
+
+class FixAbortedError(NfsError):
+    """A north-finding run stopped before a fix: a guard tripped, a device failed, a cancel."""

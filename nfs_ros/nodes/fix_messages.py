@@ -1,0 +1,146 @@
+"""Plain core results <-> nfs_interfaces / sensor_msgs / geometry_msgs messages.
+
+The only place that knows both sides: the orchestrator publishes what these build, and tests
+check the conventions of CONTRACT.md section 1 here once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion
+from nfs_interfaces.msg import NorthFix
+from sensor_msgs.msg import Imu
+
+from nfs_ros.core.types import Fix
+from nfs_ros.core.units import azimuth_to_yaw_enu, wrap_2pi
+
+#: Variance reported for what is not measured (position of the pose, a yaw-free tilt).
+UNKNOWN_VARIANCE = 1e6
+
+
+@dataclass(frozen=True)
+class VehicleFix:
+    """A core Fix expressed for the vehicle's reference axis (boresight applied)."""
+
+    fix: Fix
+    azimuth: float  # rad, [0, 2π), vehicle axis, clockwise from true north
+    azimuth_alternative: float  # rad or NaN
+    yaw_enu: float  # rad, (−π, π]
+    roll: float  # rad, platform roll at θ ≈ 0 (the vehicle's, for a level mount)
+    pitch: float  # rad
+    tilt_variance: float  # rad², of roll and pitch
+    stamp: float  # s, end of the last dwell
+    duration: float  # s, first move to fix
+
+
+def to_vehicle(
+    fix: Fix,
+    *,
+    boresight_offset: float,
+    roll: float,
+    pitch: float,
+    tilt_variance: float,
+    stamp: float,
+    duration: float,
+) -> VehicleFix:
+    """Apply the boresight (CONTRACT.md section 1: azimuth = γ0 + boresight_offset)."""
+    azimuth = float(wrap_2pi(fix.azimuth + boresight_offset))
+    alternative = (
+        float(wrap_2pi(fix.azimuth_alternative + boresight_offset))
+        if fix.ambiguous and math.isfinite(fix.azimuth_alternative)
+        else math.nan
+    )
+    return VehicleFix(
+        fix=fix,
+        azimuth=azimuth,
+        azimuth_alternative=alternative,
+        yaw_enu=float(azimuth_to_yaw_enu(azimuth)),
+        roll=roll,
+        pitch=pitch,
+        tilt_variance=tilt_variance,
+        stamp=stamp,
+        duration=duration,
+    )
+
+
+def stamp_to_time(seconds: float) -> Time:
+    """Seconds (float) to builtin_interfaces/Time."""
+    sec = math.floor(seconds)
+    nanosec = round((seconds - sec) * 1e9)
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Time(sec=int(sec), nanosec=int(nanosec))
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Quaternion:
+    """REP-103 roll-pitch-yaw (fixed axes x, y, z) to a quaternion."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return Quaternion(
+        x=sr * cp * cy - cr * sp * sy,
+        y=cr * sp * cy + sr * cp * sy,
+        z=cr * cp * sy - sr * sp * cy,
+        w=cr * cp * cy + sr * sp * sy,
+    )
+
+
+def north_fix_message(vehicle: VehicleFix, frame_id: str) -> NorthFix:
+    """The `heading` message."""
+    fix = vehicle.fix
+    msg = NorthFix()
+    msg.header.stamp = stamp_to_time(vehicle.stamp)
+    msg.header.frame_id = frame_id
+    msg.azimuth = vehicle.azimuth
+    msg.variance = fix.variance
+    msg.yaw_enu = vehicle.yaw_enu
+    msg.latitude = fix.latitude
+    msg.scheme = fix.scheme
+    msg.ambiguous = fix.ambiguous
+    msg.azimuth_alternative = vehicle.azimuth_alternative
+    msg.variance_noise = fix.budget["noise"]
+    msg.variance_drift = fix.budget["drift"]
+    msg.variance_scale_factor = fix.budget["scale_factor"]
+    msg.variance_tilt = fix.budget["tilt"]
+    msg.variance_indexing = fix.budget["indexing"]
+    msg.variance_latitude = fix.budget["latitude"]
+    msg.gyro_bias = fix.gyro_bias
+    msg.duration = vehicle.duration
+    msg.positions = [float(a) for a in fix.positions]
+    msg.measuring_time = fix.measuring_time
+    msg.reliable = fix.reliable
+    msg.warning = fix.warning
+    return msg
+
+
+def heading_imu_message(vehicle: VehicleFix, frame_id: str) -> Imu:
+    """The `heading/imu` message for robot_localization: ENU orientation with its covariance."""
+    msg = Imu()
+    msg.header.stamp = stamp_to_time(vehicle.stamp)
+    msg.header.frame_id = frame_id
+    msg.orientation = quaternion_from_rpy(vehicle.roll, vehicle.pitch, vehicle.yaw_enu)
+    covariance = [0.0] * 9
+    covariance[0] = covariance[4] = max(vehicle.tilt_variance, 1e-12)
+    covariance[8] = vehicle.fix.variance
+    msg.orientation_covariance = covariance
+    msg.angular_velocity_covariance[0] = -1.0  # not measured
+    msg.linear_acceleration_covariance[0] = -1.0
+    return msg
+
+
+def heading_pose_message(vehicle: VehicleFix, frame_id: str) -> PoseWithCovarianceStamped:
+    """The `heading/pose` message: orientation as above, position unknown."""
+    msg = PoseWithCovarianceStamped()
+    msg.header.stamp = stamp_to_time(vehicle.stamp)
+    msg.header.frame_id = frame_id
+    msg.pose.pose.orientation = quaternion_from_rpy(vehicle.roll, vehicle.pitch, vehicle.yaw_enu)
+    covariance = [0.0] * 36
+    for i in (0, 7, 14):
+        covariance[i] = UNKNOWN_VARIANCE
+    covariance[21] = covariance[28] = max(vehicle.tilt_variance, 1e-12)
+    covariance[35] = vehicle.fix.variance
+    msg.pose.covariance = covariance
+    return msg
