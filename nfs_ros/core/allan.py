@@ -5,10 +5,11 @@ Allan variance at τ = m·τ0 is the mean square of the second difference of x (
 
     σ²(τ) = Σ_{i=0}^{N-2m-1} (x[i+2m] − 2·x[i+m] + x[i])² / (2·m²·(N − 2m)),   N = n + 1,
 
-with x in "sample units" (cumulative sum of the rate, τ0 cancels). The mean rate is removed before
-the cumulative sum: the Allan variance does not change, and the phase stays small, so the second
-differences lose no digits to cancellation. The sums run in cache-sized chunks, so the only large
-allocation is the phase array itself (one float64 per sample).
+with x in "sample units" (cumulative sum of the rate, τ0 cancels). At octave τ the second
+differences come from window sums doubled in place (W_2m[i] = W_m[i] + W_m[i+m]); at other τ
+from the phase, the mean rate removed first so it stays small. Either way the mean removal keeps
+the Allan variance unchanged and saves digits, the sums run in cache-sized chunks, and the only
+large allocation is one float64 work array the size of the input.
 
 Confidence intervals use the equivalent degrees of freedom of NIST SP 1065 Table 5 with the noise
 type identified per τ by the lag-1 autocorrelation (Riley & Greenhall 2004, SP 1065 §5.6), and
@@ -302,6 +303,72 @@ def oadev_from_phase(
     return out
 
 
+def _is_octave(m_values: NDArray[np.int64]) -> bool:
+    return bool(np.all((m_values & (m_values - 1)) == 0) and np.all(np.diff(m_values) > 0))
+
+
+def _oadev_octave(
+    rate: NDArray[np.float64], m_values: NDArray[np.int64], keep_averages: bool
+) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
+    """Overlapping ADEV at power-of-two m by doubling window sums in place.
+
+    W_m[i] = Σ_{j<m} (y[i+j] − ȳ) holds the overlapping window sums; the second difference is
+    W_m[i+m] − W_m[i], and W_2m[i] = W_m[i] + W_m[i+m] is made in the same chunked pass. One
+    work array (a mean-removed copy of the input), two reads and one write per octave, and no
+    long cumulative sum whose rounding the second differences would have to cancel.
+    """
+    n = rate.size
+    mean = float(np.mean(rate))
+    if not math.isfinite(mean):
+        raise EstimationError("rate samples contain NaN or inf (or overflow float64)")
+    w = np.subtract(rate, mean)
+    length = n  # valid entries of w: W_m for i < length = n − m + 1
+    m = 1
+    out = np.empty(m_values.size, dtype=np.float64)
+    averages: list[NDArray[np.float64]] = []
+    buf = np.empty(_CHUNK, dtype=np.float64)
+    targets = [int(v) for v in m_values]
+    last = targets[-1]
+    k = 0
+    while m <= last:
+        terms = length - m  # second differences at this m (N − 2m)
+        wanted = m == targets[k]
+        if wanted and keep_averages:
+            count = min(n // m, _NOISE_ID_MAX_POINTS)
+            averages.append(w[: count * m : m] / m)
+        total = 0.0
+        double = m < last
+        for start in range(0, terms, _CHUNK):
+            stop = min(start + _CHUNK, terms)
+            b = buf[: stop - start]
+            ahead = w[start + m : stop + m]
+            if wanted:
+                np.subtract(ahead, w[start:stop], out=b)
+                total += float(np.dot(b, b))
+            if double:
+                np.add(w[start:stop], ahead, out=w[start:stop])
+        if wanted:
+            out[k] = math.sqrt(total / (2.0 * m * m * terms))
+            k += 1
+        length -= m
+        m *= 2
+    return out, averages
+
+
+def _adev_and_averages(
+    y: NDArray[np.float64], m: NDArray[np.int64], keep_averages: bool
+) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
+    if _is_octave(m):
+        return _oadev_octave(y, m, keep_averages)
+    x = phase_from_rate(y)
+    averages = []
+    if keep_averages:
+        for mi in (int(v) for v in m):
+            count = min((x.size - 1) // mi, _NOISE_ID_MAX_POINTS)
+            averages.append(np.diff(x[: count * mi + 1 : mi]) / mi)
+    return oadev_from_phase(x, m), averages
+
+
 def oadev(
     rate: ArrayLike, rate_hz: float, *, taus: str = "octave"
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -318,8 +385,7 @@ def oadev(
     _check_rate_hz(rate_hz)
     y = _rate_array(rate)
     m = averaging_factors(y.size, taus)
-    x = phase_from_rate(y)
-    return m / rate_hz, oadev_from_phase(x, m)
+    return m / rate_hz, _adev_and_averages(y, m, False)[0]
 
 
 def allan_deviation(
@@ -349,10 +415,9 @@ def allan_deviation(
         raise ConfigError(f"confidence must be in (0, 1), got {confidence}")
     y = _rate_array(rate)
     m = averaging_factors(y.size, taus)
-    x = phase_from_rate(y)
-    adev = oadev_from_phase(x, m)
-    n_phase = x.size
-    alpha = identify_noise(x, m, adev)
+    adev, averages = _adev_and_averages(y, m, True)
+    n_phase = y.size + 1
+    alpha = identify_noise(averages, m, adev)
     edf = np.array([edf_oadev(n_phase, int(mi), int(ai)) for mi, ai in zip(m, alpha, strict=True)])
     p_lo = (1.0 - confidence) / 2.0
     chi_hi = np.array([chi2_ppf(1.0 - p_lo, e) for e in edf])
@@ -411,20 +476,18 @@ def lag1_noise_alpha(averages: NDArray[np.float64]) -> int | None:
 
 
 def identify_noise(
-    x: NDArray[np.float64], m_values: NDArray[np.int64], adev: NDArray[np.float64]
+    averages: Sequence[NDArray[np.float64]], m_values: NDArray[np.int64], adev: NDArray[np.float64]
 ) -> NDArray[np.int64]:
-    """Noise type α per averaging factor.
+    """Noise type α per averaging factor from the non-overlapping m-averages of the rate.
 
-    The lag-1 ACF runs on up to 131072 non-overlapping m-averages; where fewer than 30 averages
-    exist, the type of the longest identified τ is carried on; with none at all, the local slope
-    μ of σ²(τ) gives α = −μ − 1 (clipped to [−2, 0]; white PM cannot be told from flicker PM by
-    the slope alone).
+    The lag-1 ACF runs on up to 131072 averages per τ; where fewer than 30 exist, the type of
+    the longest identified τ is carried on; with none at all, the local slope μ of σ²(τ) gives
+    α = −μ − 1 (clipped to [−2, 0]; white PM cannot be told from flicker PM by the slope alone).
     """
     alpha = np.zeros(m_values.size, dtype=np.int64)
     last: int | None = None
-    for k, m in enumerate(int(v) for v in m_values):
-        count = min((x.size - 1) // m, _NOISE_ID_MAX_POINTS)
-        found = lag1_noise_alpha(np.diff(x[: count * m + 1 : m]) / m)
+    for k, z in enumerate(averages):
+        found = lag1_noise_alpha(z)
         if found is not None:
             last = found
             alpha[k] = found
