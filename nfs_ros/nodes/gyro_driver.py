@@ -17,13 +17,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 
 from nfs_ros.core.units import deg_per_sqrt_h_to_rad_per_sqrt_s
 from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import imu_from_rate
 from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
+from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.protocols import kvh
 from nfs_ros.transport.serial_port import SerialTransport
 
@@ -128,7 +128,7 @@ class GyroDriver(SerialDriverNode):
         return max(0.5, 5.0 / self.expected_rate_hz()) if self.config else 1.0
 
     def create_endpoints(self) -> None:
-        self._pub = self.create_publisher(Imu, "gyro/rate", qos_profile_sensor_data)
+        self._pub = self.create_publisher(Imu, "gyro/rate", STREAM_QOS)
 
     def destroy_endpoints(self) -> None:
         if self._pub is not None:

@@ -35,12 +35,6 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState, NavSatFix
@@ -59,24 +53,10 @@ from nfs_ros.nodes.fix_messages import (
     north_fix_message,
     to_vehicle,
 )
+from nfs_ros.nodes.qos import LATCHED_QOS, STREAM_QOS
 
 TICK_PERIOD = 0.05  # s, how often the sequence looks at its state
 FINALIZE_TIMEOUT = 2.0  # s to wait for the samples of the last dwell still in flight
-
-# Reliable with a deep queue: a 1 kHz gyro must lose nothing, and a best-effort publisher
-# would not match. Depth 2000 = 2 s at 1 kHz of slack for a busy executor.
-DATA_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=2000,
-    durability=DurabilityPolicy.VOLATILE,
-)
-LATCHED_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE,
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
 
 STATE_NAMES = {
     NorthFinderStatus.STATE_IDLE: "idle",
@@ -226,16 +206,21 @@ class Orchestrator(Node):
         data_group = MutuallyExclusiveCallbackGroup()  # one data callback at a time
         control_group = ReentrantCallbackGroup()
         self._gyro_sub = self.create_subscription(
-            Imu, "gyro/rate", self._on_gyro, DATA_QOS, callback_group=data_group, raw=True
+            Imu, "gyro/rate", self._on_gyro, STREAM_QOS, callback_group=data_group, raw=True
         )
         self._tilt_sub = self.create_subscription(
-            Imu, "inclinometer/tilt", self._on_tilt, DATA_QOS, callback_group=data_group, raw=True
+            Imu,
+            "inclinometer/tilt",
+            self._on_tilt,
+            STREAM_QOS,
+            callback_group=data_group,
+            raw=True,
         )
         self._joint_sub = self.create_subscription(
             JointState,
             "turntable/joint_states",
             self._on_joint,
-            DATA_QOS,
+            STREAM_QOS,
             callback_group=data_group,
             raw=True,
         )
@@ -817,8 +802,8 @@ class Orchestrator(Node):
         ):
             topic = subscription.topic_name
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
-            recorder.add_topic(topic, msgtype, qos=offered or [DATA_QOS])
-        recorder.add_topic(self._resolved("fix"), "sensor_msgs/msg/NavSatFix", qos=[DATA_QOS])
+            recorder.add_topic(topic, msgtype, qos=offered or [STREAM_QOS])
+        recorder.add_topic(self._resolved("fix"), "sensor_msgs/msg/NavSatFix", qos=[STREAM_QOS])
         recorder.add_topic(
             self._resolved("heading"), "nfs_interfaces/msg/NorthFix", qos=[LATCHED_QOS]
         )

@@ -1,0 +1,160 @@
+"""inclinometer_driver: Jewell DMH inclinometer -> ``inclinometer/tilt`` (sensor_msgs/Imu).
+
+Configure opens the port and sets the automatic output code (command 0x0C); activate publishes.
+Each angle report's x/y axis elevations become REP-103 roll and pitch (platform frame).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+
+from nfs_ros.errors import ConfigError, ProtocolError
+from nfs_ros.nodes.convert import imu_from_tilt
+from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
+from nfs_ros.nodes.qos import STREAM_QOS
+from nfs_ros.protocols import jewell
+from nfs_ros.transport.serial_port import SerialTransport
+
+PROTOCOLS = ("jewell_dmh",)
+
+
+@dataclass(frozen=True, slots=True)
+class InclinometerDriverConfig:
+    """The inclinometer driver's parameters, read once on configure."""
+
+    frame_id: str
+    address: int
+    output_code: int
+    rate_hz: float
+    tilt_variance: float  # rad², per reading, roll and pitch
+
+
+class InclinometerDriver(SerialDriverNode):
+    """The inclinometer driver node."""
+
+    device_name = "Jewell DMH inclinometer"
+
+    def __init__(
+        self,
+        node_name: str = "inclinometer_driver",
+        *,
+        parameter_overrides: Sequence[Parameter] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """Declare the parameters (nothing is opened until configure)."""
+        super().__init__(
+            node_name,
+            default_baud=115200,
+            default_protocol="jewell_dmh",
+            default_frame_id="nfs_platform",
+            parameter_overrides=parameter_overrides,
+            **kwargs,
+        )
+        self.declare("address", 1, "device address on the RS-422 bus", int_range=(0, 254))
+        self.declare(
+            "output_code",
+            1,
+            "automatic output code of command 0x0C: 1=5 Hz (2..6 = 10/20/25/50/100 Hz)",
+            int_range=(1, 6),
+        )
+        self.declare(
+            "noise_deg", 0.002, "1σ noise of one reading, degrees", float_range=(0.0, 10.0)
+        )
+        self.config: InclinometerDriverConfig | None = None
+        self._decoder = jewell.JewellDecoder()
+        self._lock = threading.Lock()
+        self._pub: Any = None
+        self.samples = 0
+        self.bad_reports = 0
+
+    def read_config(self) -> None:
+        self.choice("protocol", PROTOCOLS)
+        code = int(self.param("output_code"))
+        if code not in jewell.DATA_MODE_RATES_HZ or code == 0:
+            raise ConfigError(f"output_code={code} not an automatic output code")
+        noise = math.radians(finite("noise_deg", self.param("noise_deg")))
+        self.config = InclinometerDriverConfig(
+            frame_id=str(self.param("frame_id")),
+            address=int(self.param("address")),
+            output_code=code,
+            rate_hz=jewell.DATA_MODE_RATES_HZ[code],
+            tilt_variance=noise * noise,
+        )
+
+    def expected_rate_hz(self) -> float:
+        return self.config.rate_hz if self.config else 0.0
+
+    def silence_timeout(self) -> float:
+        return max(1.0, 5.0 / self.expected_rate_hz()) if self.config else 2.0
+
+    def create_endpoints(self) -> None:
+        self._pub = self.create_publisher(Imu, "inclinometer/tilt", STREAM_QOS)
+
+    def destroy_endpoints(self) -> None:
+        if self._pub is not None:
+            self.destroy_publisher(self._pub)
+            self._pub = None
+
+    def configure_device(self, transport: SerialTransport) -> None:
+        if self.config is not None:
+            transport.write(
+                jewell.encode_message(
+                    self.config.address,
+                    jewell.CMD_SET_DATA_MODE,
+                    bytes((self.config.output_code,)),
+                )
+            )
+
+    def on_bytes(self, data: bytes, t_monotonic: float) -> None:
+        cfg = self.config
+        if cfg is None:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        with self._lock:
+            messages = self._decoder.feed(data)
+        published = 0
+        for msg in messages:
+            if not isinstance(msg, jewell.AngleReport) or msg.address != cfg.address:
+                continue
+            try:
+                roll, pitch = jewell.tilt_from_axis_angles(msg.x_deg, msg.y_deg)
+            except ProtocolError as exc:
+                self.bad_reports += 1
+                self.get_logger().warning(f"dropped report: {exc}", throttle_duration_sec=5.0)
+                continue
+            if self.active and self._pub is not None:
+                self._pub.publish(
+                    imu_from_tilt(
+                        roll, pitch, cfg.tilt_variance, cfg.tilt_variance, now_ns, cfg.frame_id
+                    )
+                )
+                published += 1
+        self.samples += published
+        if self.diagnostics is not None and published:
+            self.diagnostics.tick(published)
+
+    def diagnostic_values(self) -> dict[str, object]:
+        d = self._decoder
+        return {
+            "messages": d.frames,
+            "samples_published": self.samples,
+            "checksum_errors": d.checksum_errors,
+            "discarded_bytes": d.discarded_bytes,
+            "bad_reports": self.bad_reports,
+        }
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point ``inclinometer_driver``."""
+    return run_node(InclinometerDriver, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
