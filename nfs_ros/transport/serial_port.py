@@ -156,6 +156,9 @@ class SerialTransport:
             )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise TransportError(f"cannot open {cfg.port} at {cfg.baud} baud: {exc}") from exc
+        # Bytes queued before we opened are stale: their arrival times would be wrong.
+        with contextlib.suppress(serial.SerialException, OSError, NotImplementedError):
+            port.reset_input_buffer()
         return port
 
     def open(self) -> None:

@@ -1,0 +1,424 @@
+"""turntable: Zaber ASCII rotary stage -> ``turntable/joint_states`` and ``turntable/rotate``.
+
+A poll thread asks the controller for its position (``get pos``) at ``poll_rate_hz`` and publishes
+every answer as a JointState (so ≥ 10 Hz and at every change). The ``turntable/rotate`` service
+(nfs_interfaces/srv/Rotate) refuses NaN/inf and targets outside the limits with a clear message,
+sends ``move abs``, and watches the polled state until the encoder angle is within tolerance
+(success), the controller raises a fault flag, the table stops short, the angle stops changing
+while busy for ``stall_timeout`` s (stall), or the timeout passes; in every failure it sends
+``stop`` and answers success=false with the reason and the encoder angle reached.
+
+The service callback waits for the move in its own callback group: spin this node with a
+MultiThreadedExecutor (run_node does).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from nfs_interfaces.srv import Rotate
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from nfs_ros.errors import ConfigError, DeviceError, ProtocolError, TransportError
+from nfs_ros.nodes.convert import joint_state
+from nfs_ros.nodes.diagnostics import ERROR, OK, WARN
+from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
+from nfs_ros.nodes.qos import STREAM_QOS
+from nfs_ros.protocols import zaber
+from nfs_ros.transport.serial_port import SerialTransport
+
+PROTOCOLS = ("zaber_ascii",)
+
+
+def _warning_text(flag: str) -> str:
+    return zaber.WARNING_TEXT.get(flag, "unknown flag")
+
+
+@dataclass(frozen=True, slots=True)
+class TurntableConfig:
+    """The turntable node's parameters, read once on configure."""
+
+    frame_id: str
+    joint_name: str
+    device: int
+    axis: int
+    counts_per_rev: int
+    direction: int
+    min_angle: float  # rad
+    max_angle: float  # rad
+    default_timeout: float  # s
+    stall_timeout: float  # s
+    tolerance: float  # rad
+    poll_period: float  # s
+    reply_timeout: float  # s
+    checksum: bool
+
+    def counts(self, angle: float) -> int:
+        """Controller position (microsteps) of encoder angle ``angle`` rad."""
+        return round(angle / (2 * math.pi) * self.counts_per_rev) * self.direction
+
+    def angle(self, counts: int) -> float:
+        """Encoder angle rad of controller position ``counts``."""
+        return counts * self.direction * 2 * math.pi / self.counts_per_rev
+
+
+@dataclass(frozen=True, slots=True)
+class TableState:
+    """One polled answer."""
+
+    seq: int
+    angle: float
+    busy: bool
+    warning: str
+
+
+class Turntable(SerialDriverNode):
+    """The turntable node."""
+
+    device_name = "Zaber rotary stage"
+
+    def __init__(
+        self,
+        node_name: str = "turntable",
+        *,
+        parameter_overrides: Sequence[Parameter] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        """Declare the parameters (nothing is opened until configure)."""
+        super().__init__(
+            node_name,
+            default_baud=115200,
+            default_protocol="zaber_ascii",
+            default_frame_id="nfs_turntable_base",
+            parameter_overrides=parameter_overrides,
+            **kwargs,
+        )
+        d = self.declare
+        d("joint_name", "nfs_turntable_joint", "name of the joint in joint_states", read_only=True)
+        d("device_address", 1, "Zaber device address", int_range=(1, 99))
+        d("axis", 1, "Zaber axis number", int_range=(1, 9))
+        d("counts_per_revolution", 1_536_000, "microsteps per turn", int_range=(1, 10**9))
+        d(
+            "direction",
+            1,
+            "+1: positive counts turn counter-clockwise, -1: clockwise",
+            int_range=(-1, 1),
+        )
+        d("min_angle_deg", -360.0, "lowest target accepted, degrees", float_range=(-3600, 3600))
+        d("max_angle_deg", 360.0, "highest target accepted, degrees", float_range=(-3600, 3600))
+        d(
+            "default_timeout",
+            30.0,
+            "s, move timeout when the request gives 0",
+            float_range=(0.1, 3600),
+        )
+        d(
+            "stall_timeout",
+            1.0,
+            "s busy without the angle changing that is a stall",
+            float_range=(0.05, 60),
+        )
+        d("position_tolerance_deg", 0.01, "arrival tolerance, degrees", float_range=(0, 10))
+        d(
+            "poll_rate_hz",
+            20.0,
+            "position polls (and joint_states) per second",
+            float_range=(10, 200),
+        )
+        d("reply_timeout", 0.5, "s to wait for the controller's reply", float_range=(0.01, 10))
+        d("use_checksum", True, "append and require Zaber checksums")
+        self.config: TurntableConfig | None = None
+        self._decoder = zaber.ReplyDecoder()
+        self._io_lock = threading.Lock()  # one request at a time
+        self._reply_cond = threading.Condition()
+        self._replies: list[zaber.ZaberReply] = []
+        self._state_cond = threading.Condition()
+        self._state: TableState | None = None
+        self._poll_thread: threading.Thread | None = None
+        self._poll_stop = threading.Event()
+        self._pub: Any = None
+        self._srv: Any = None
+        self._group = MutuallyExclusiveCallbackGroup()
+        self.polls = 0
+        self.poll_failures = 0
+        self.moves = 0
+        self.failed_moves = 0
+        self.last_failure = ""
+
+    # ---- configuration ----
+
+    def read_config(self) -> None:
+        self.choice("protocol", PROTOCOLS)
+        direction = int(self.param("direction"))
+        if direction not in (-1, 1):
+            raise ConfigError("direction must be +1 or -1")
+        lo = math.radians(finite("min_angle_deg", self.param("min_angle_deg")))
+        hi = math.radians(finite("max_angle_deg", self.param("max_angle_deg")))
+        if lo >= hi:
+            raise ConfigError("min_angle_deg must be below max_angle_deg")
+        self.config = TurntableConfig(
+            frame_id=str(self.param("frame_id")),
+            joint_name=str(self.param("joint_name")),
+            device=int(self.param("device_address")),
+            axis=int(self.param("axis")),
+            counts_per_rev=int(self.param("counts_per_revolution")),
+            direction=direction,
+            min_angle=lo,
+            max_angle=hi,
+            default_timeout=finite("default_timeout", self.param("default_timeout")),
+            stall_timeout=finite("stall_timeout", self.param("stall_timeout")),
+            tolerance=math.radians(
+                finite("position_tolerance_deg", self.param("position_tolerance_deg"))
+            ),
+            poll_period=1.0 / finite("poll_rate_hz", self.param("poll_rate_hz")),
+            reply_timeout=finite("reply_timeout", self.param("reply_timeout")),
+            checksum=bool(self.param("use_checksum")),
+        )
+        self._decoder = zaber.ReplyDecoder(require_checksum=self.config.checksum)
+
+    def expected_rate_hz(self) -> float:
+        return 1.0 / self.config.poll_period if self.config else 0.0
+
+    def silence_timeout(self) -> float:
+        return 1.0
+
+    def create_endpoints(self) -> None:
+        self._pub = self.create_publisher(JointState, "turntable/joint_states", STREAM_QOS)
+        self._srv = self.create_service(
+            Rotate, "turntable/rotate", self._rotate, callback_group=self._group
+        )
+
+    def destroy_endpoints(self) -> None:
+        self._poll_stop.set()
+        if self._poll_thread is not None:
+            self._poll_thread.join(timeout=5.0)
+            self._poll_thread = None
+        if self._srv is not None:
+            self.destroy_service(self._srv)
+            self._srv = None
+        if self._pub is not None:
+            self.destroy_publisher(self._pub)
+            self._pub = None
+
+    def configure_device(self, transport: SerialTransport) -> None:
+        # first contact: the controller must answer, else configure fails with the reason
+        if self._poll_thread is None:
+            self._poll_once()
+            if self._state is None:
+                raise DeviceError(f"no valid answer from the controller: {self.last_failure}")
+            self._poll_stop.clear()
+            self._poll_thread = threading.Thread(
+                target=self._poll_loop, daemon=True, name="turntable-poll"
+            )
+            self._poll_thread.start()
+
+    # ---- I/O ----
+
+    def on_bytes(self, data: bytes, t_monotonic: float) -> None:
+        msgs = self._decoder.feed(data)
+        replies = [m for m in msgs if isinstance(m, zaber.ZaberReply) and m.kind == "@"]
+        if replies:
+            with self._reply_cond:
+                self._replies.extend(replies)
+                self._reply_cond.notify_all()
+
+    def _request(self, words: str) -> zaber.ZaberReply:
+        """Send one command and wait for its reply.
+
+        Raises:
+            DeviceError: no reply within reply_timeout, or the port is down.
+        """
+        cfg = self.config
+        transport = self.transport
+        if cfg is None or transport is None:
+            raise DeviceError("turntable is not configured")
+        with self._io_lock:
+            with self._reply_cond:
+                self._replies.clear()
+            try:
+                transport.write(
+                    zaber.format_command(cfg.device, cfg.axis, words, checksum=cfg.checksum)
+                )
+            except (TransportError, ProtocolError) as exc:
+                raise DeviceError(f"cannot send {words!r}: {exc}") from exc
+            with self._reply_cond:
+                if not self._reply_cond.wait_for(lambda: bool(self._replies), cfg.reply_timeout):
+                    raise DeviceError(f"no reply to {words!r} within {cfg.reply_timeout} s")
+                return self._replies.pop(0)
+
+    def _poll_once(self) -> None:
+        cfg = self.config
+        assert cfg is not None
+        try:
+            reply = self._request("get pos")
+            counts = int(reply.data)
+        except (DeviceError, ValueError) as exc:
+            self.poll_failures += 1
+            self.last_failure = str(exc)
+            if self.diagnostics is not None:
+                self.diagnostics.set_state(ERROR, f"controller not answering: {exc}")
+            return
+        with self._state_cond:
+            seq = self._state.seq + 1 if self._state else 0
+            self._state = TableState(seq, cfg.angle(counts), reply.busy, reply.warning)
+            self._state_cond.notify_all()
+        self.polls += 1
+        if self.diagnostics is not None:
+            self.diagnostics.tick()
+            text = f"controller warning {reply.warning}: {_warning_text(reply.warning)}"
+            if reply.fault:
+                self.diagnostics.set_state(ERROR, text)
+            elif reply.warning != "--":
+                self.diagnostics.set_state(WARN, text)
+            else:
+                self.diagnostics.set_state(OK, "busy" if reply.busy else "idle")
+        if self.active and self._pub is not None:
+            self._pub.publish(
+                joint_state(cfg.joint_name, self._state.angle, self.get_clock().now().nanoseconds)
+            )
+
+    def _poll_loop(self) -> None:
+        cfg = self.config
+        assert cfg is not None
+        next_t = time.monotonic()
+        while not self._poll_stop.is_set():
+            self._poll_once()
+            next_t += cfg.poll_period
+            delay = next_t - time.monotonic()
+            if delay < 0:
+                next_t = time.monotonic()
+                delay = 0.0
+            self._poll_stop.wait(delay)
+
+    # ---- the service ----
+
+    def _fail(self, resp: Any, message: str) -> Any:
+        self.failed_moves += 1
+        self.last_failure = message
+        self.get_logger().warning(f"rotate failed: {message}")
+        resp.success = False
+        resp.message = message
+        resp.angle = self._state.angle if self._state else math.nan
+        return resp
+
+    def _rotate(self, req: Any, resp: Any) -> Any:
+        cfg = self.config
+        if cfg is None or not self.active:
+            return self._fail(resp, "turntable is not active")
+        if not math.isfinite(req.angle):
+            return self._fail(resp, f"angle must be a finite number of radians, got {req.angle}")
+        if not math.isfinite(req.timeout) or req.timeout < 0:
+            return self._fail(resp, f"timeout must be finite and >= 0 s, got {req.timeout}")
+        with self._state_cond:
+            state = self._state
+        if state is None:
+            return self._fail(resp, "turntable position unknown (controller not answering)")
+        target = state.angle + req.angle if req.relative else req.angle
+        if not cfg.min_angle <= target <= cfg.max_angle:
+            return self._fail(
+                resp,
+                f"target {math.degrees(target):.4f} deg outside the limits "
+                f"[{math.degrees(cfg.min_angle):.1f}, {math.degrees(cfg.max_angle):.1f}] deg",
+            )
+        timeout = req.timeout if req.timeout > 0 else cfg.default_timeout
+        self.moves += 1
+        try:
+            reply = self._request(f"move abs {cfg.counts(target)}")
+        except DeviceError as exc:
+            return self._fail(resp, str(exc))
+        if reply.rejected:
+            return self._fail(resp, f"controller rejected the move: {reply.data}")
+        return self._watch_move(resp, target, timeout)
+
+    def _watch_move(self, resp: Any, target: float, timeout: float) -> Any:
+        cfg = self.config
+        assert cfg is not None
+        start = time.monotonic()
+        deadline = start + timeout
+        with self._state_cond:
+            seen = self._state.seq if self._state else -1
+            last_angle = self._state.angle if self._state else math.nan
+        last_change = start
+        while True:
+            with self._state_cond:
+                self._state_cond.wait_for(
+                    lambda seen=seen: self._state is not None and self._state.seq > seen,  # type: ignore[misc]
+                    max(0.0, min(deadline - time.monotonic(), cfg.poll_period * 4)),
+                )
+                st = self._state
+            now = time.monotonic()
+            if st is not None and st.seq > seen:
+                seen = st.seq
+                if st.warning in zaber.FAULT_FLAGS:
+                    self._stop_table()
+                    return self._fail(
+                        resp,
+                        f"controller reports {st.warning} "
+                        f"({_warning_text(st.warning)}) at "
+                        f"{math.degrees(st.angle):.4f} deg",
+                    )
+                if not st.busy:
+                    if abs(st.angle - target) <= cfg.tolerance:
+                        resp.success = True
+                        resp.message = ""
+                        resp.angle = st.angle
+                        return resp
+                    return self._fail(
+                        resp,
+                        f"stopped at {math.degrees(st.angle):.4f} deg, "
+                        f"target {math.degrees(target):.4f} deg",
+                    )
+                if abs(st.angle - last_angle) > 1e-9:
+                    last_angle, last_change = st.angle, now
+                elif now - last_change > cfg.stall_timeout:
+                    self._stop_table()
+                    return self._fail(
+                        resp,
+                        f"stall: busy but the angle stayed at "
+                        f"{math.degrees(st.angle):.4f} deg for "
+                        f"{now - last_change:.2f} s (target {math.degrees(target):.4f} deg)",
+                    )
+            if now >= deadline:
+                self._stop_table()
+                where = f"{math.degrees(st.angle):.4f} deg" if st else "unknown angle"
+                return self._fail(
+                    resp,
+                    f"timeout after {timeout:.2f} s at {where} "
+                    f"(target {math.degrees(target):.4f} deg)",
+                )
+
+    def _stop_table(self) -> None:
+        try:
+            self._request("stop")
+        except DeviceError as exc:
+            self.get_logger().error(f"stop failed: {exc}")
+
+    def diagnostic_values(self) -> dict[str, object]:
+        st = self._state
+        return {
+            "angle_deg": f"{math.degrees(st.angle):.5f}" if st else "unknown",
+            "busy": st.busy if st else "unknown",
+            "warning": st.warning if st else "unknown",
+            "polls": self.polls,
+            "poll_failures": self.poll_failures,
+            "checksum_errors": self._decoder.checksum_errors,
+            "moves": self.moves,
+            "failed_moves": self.failed_moves,
+            "last_failure": self.last_failure,
+        }
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point ``turntable``."""
+    return run_node(Turntable, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,169 @@
+"""turntable and inclinometer_driver in-process against the simulated devices on ptys."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("nfs_interfaces")
+
+from driver_harness import Collector, wait_until
+from nfs_interfaces.srv import Rotate
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, JointState
+
+from nfs_ros.nodes.convert import tilt_from_imu
+from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
+from nfs_ros.nodes.turntable import Turntable
+from nfs_ros.sim.rig import SimRig
+from nfs_ros.sim.world import SimParams
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[SimRig]:
+    params = SimParams(
+        base_roll_deg=0.4,
+        base_pitch_deg=-0.3,
+        turntable__max_rate_deg_per_s=90.0,
+        turntable__acceleration_deg_per_s2=360.0,
+        turntable__settle_time=0.05,
+    )
+    with SimRig(params, tmp_path) as r:
+        yield r
+
+
+def _params(port: str, **kw: Any) -> list[Parameter]:
+    return [Parameter("port", value=port), *(Parameter(k, value=v) for k, v in kw.items())]
+
+
+def _call(
+    probe: Node, client: Any, angle: float, *, relative: bool = False, timeout: float = 0.0
+) -> Any:
+    assert client.wait_for_service(timeout_sec=5.0)
+    req = Rotate.Request(angle=angle, relative=relative, timeout=timeout)
+    future = client.call_async(req)
+    wait = timeout if math.isfinite(timeout) and timeout > 0 else 30.0
+    assert wait_until(future.done, timeout=wait + 10.0)
+    return future.result()
+
+
+@pytest.fixture
+def table(
+    ros_context: Any, spinning_executor: Any, rig: SimRig
+) -> Iterator[tuple[Turntable, Node, Any]]:
+    node = Turntable(
+        context=ros_context, parameter_overrides=_params(rig.turntable.path, stall_timeout=0.5)
+    )
+    probe = Node("probe", context=ros_context)
+    client = probe.create_client(Rotate, "turntable/rotate")
+    spinning_executor.add(node, probe)
+    assert node.start()
+    try:
+        yield node, probe, client
+    finally:
+        node.destroy_node()
+        probe.destroy_node()
+
+
+def test_rotate_reaches_the_target_and_joint_states_follow(
+    table: tuple[Turntable, Node, Any],
+) -> None:
+    _, probe, client = table
+    joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
+    resp = _call(probe, client, math.radians(30.0))
+    assert resp.success, resp.message
+    assert resp.angle == pytest.approx(math.radians(30.0), abs=math.radians(0.01))
+    resp = _call(probe, client, math.radians(-45.0), relative=True)
+    assert resp.success and resp.angle == pytest.approx(
+        math.radians(-15.0), abs=math.radians(0.01)
+    )
+    assert joints.wait_for(lambda m: len(m) >= 10)
+    last = joints.messages[-1]
+    assert list(last.name) == ["nfs_turntable_joint"]
+    assert last.position[0] == pytest.approx(math.radians(-15.0), abs=math.radians(0.01))
+    positions = [m.position[0] for m in joints.messages]
+    assert (
+        len({round(p, 4) for p in positions}) > 3
+    )  # intermediate angles: it moved at a finite rate
+
+
+@pytest.mark.parametrize(
+    ("angle", "relative", "timeout", "reason"),
+    [
+        (math.nan, False, 0.0, "finite"),
+        (math.inf, True, 0.0, "finite"),
+        (math.radians(400.0), False, 0.0, "outside the limits"),
+        (0.1, False, math.nan, "timeout must be finite"),
+    ],
+)
+def test_rotate_refuses_bad_requests(
+    table: tuple[Turntable, Node, Any], angle: float, relative: bool, timeout: float, reason: str
+) -> None:
+    _, probe, client = table
+    resp = _call(probe, client, angle, relative=relative, timeout=timeout)
+    assert not resp.success and reason in resp.message
+    assert resp.angle == pytest.approx(0.0, abs=1e-3)
+
+
+def test_stalled_table_answers_false_with_the_reason_within_the_timeout(
+    table: tuple[Turntable, Node, Any], rig: SimRig
+) -> None:
+    _, probe, client = table
+    rig.world.set_stalled(True)
+    t0 = time.monotonic()
+    resp = _call(probe, client, math.radians(90.0), timeout=5.0)
+    elapsed = time.monotonic() - t0
+    assert not resp.success and "stall" in resp.message
+    assert elapsed < 5.0
+    assert math.isfinite(resp.angle)
+
+
+def test_timeout_when_the_table_is_too_slow(
+    ros_context: Any, spinning_executor: Any, rig: SimRig
+) -> None:
+    node = Turntable(
+        context=ros_context, parameter_overrides=_params(rig.turntable.path, stall_timeout=30.0)
+    )
+    probe = Node("probe2", context=ros_context)
+    client = probe.create_client(Rotate, "turntable/rotate")
+    spinning_executor.add(node, probe)
+    try:
+        assert node.start()
+        rig.world.set_stalled(True)
+        t0 = time.monotonic()
+        resp = _call(probe, client, math.radians(90.0), timeout=0.6)
+        assert not resp.success and "timeout after 0.60 s" in resp.message
+        assert time.monotonic() - t0 < 0.6 + 1.0
+    finally:
+        node.destroy_node()
+        probe.destroy_node()
+
+
+def test_inclinometer_publishes_the_platform_tilt(
+    ros_context: Any, spinning_executor: Any, rig: SimRig
+) -> None:
+    node = InclinometerDriver(
+        context=ros_context, parameter_overrides=_params(rig.inclinometer.path, output_code=5)
+    )
+    probe = Node("probe3", context=ros_context)
+    tilt = Collector(probe, Imu, "inclinometer/tilt")
+    spinning_executor.add(node, probe)
+    try:
+        assert node.start()
+        assert tilt.wait_for(lambda m: len(m) >= 20)
+        msg = tilt.messages[-1]
+        assert msg.angular_velocity_covariance[0] == -1 and msg.orientation_covariance[8] >= 1e6
+        rolls = [tilt_from_imu(m)[1] for m in tilt.messages]
+        pitches = [tilt_from_imu(m)[2] for m in tilt.messages]
+        roll_true, pitch_true = rig.world.platform_tilt()
+        assert sum(rolls) / len(rolls) == pytest.approx(roll_true, abs=math.radians(0.003))
+        assert sum(pitches) / len(pitches) == pytest.approx(pitch_true, abs=math.radians(0.003))
+    finally:
+        node.destroy_node()
+        probe.destroy_node()
