@@ -688,7 +688,7 @@ def read_noise_terms(curve: AllanCurve) -> NoiseTerms:
     - RRW K: the +½ line tangent to the curve right of its minimum, read at τ = 3 s
       (K = σ(τ)·√(3/τ)).
 
-    The minimum and the +½ tangent are taken among points with EDF ≥ 50 when there are any.
+    All three are read among points with EDF ≥ 50 when there are any.
     Every other noise adds variance, so where the terms' regions overlap these readings are
     upper bounds (the model fit is then the better figure).
     """
@@ -700,7 +700,7 @@ def read_noise_terms(curve: AllanCurve) -> NoiseTerms:
     if not np.any(solid):
         solid = np.ones(tau.size, dtype=bool)
     k_min = int(index[solid][np.argmin(adev[solid])])
-    arw = _line_reading(curve, adev * np.sqrt(tau), index <= k_min, -0.5)
+    arw = _line_reading(curve, adev * np.sqrt(tau), (index <= k_min) & solid, -0.5)
     bias = _line_reading(curve, adev / BIAS_INSTABILITY_FACTOR, index == k_min, 0.0)
     bias = LineReading(
         value=bias.value,

@@ -1,0 +1,194 @@
+"""`nfs allan` end to end: real MCAP/SQLite bags written with rosbags, CSV/NPY, params YAML."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from nfs_ros.bag.imu_reader import read_imu
+from nfs_ros.cli.main import main
+from nfs_ros.errors import BagError
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+T = TS.types
+RATE_HZ = 100.0
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _imu(stamp_ns: int, rate: float, frame: str):
+    vec = T["geometry_msgs/msg/Vector3"]
+    return T["sensor_msgs/msg/Imu"](
+        header=T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](
+                sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9
+            ),
+            frame_id=frame,
+        ),
+        orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=np.array([-1.0] + [0.0] * 8),
+        angular_velocity=vec(x=rate, y=0.0, z=0.0),
+        angular_velocity_covariance=np.zeros(9),
+        linear_acceleration=vec(x=0.0, y=0.0, z=0.0),
+        linear_acceleration_covariance=np.array([-1.0] + [0.0] * 8),
+    )
+
+
+def write_bag(path, rate, *, storage=StoragePlugin.MCAP, topic="/nfs/gyro/rate", skip=()):
+    with Writer(path, version=9, storage_plugin=storage) as writer:
+        conn = writer.add_connection(topic, "sensor_msgs/msg/Imu", typestore=TS)
+        other = writer.add_connection("/nfs/status", "std_msgs/msg/String", typestore=TS)
+        for i, value in enumerate(rate):
+            if i in skip:
+                continue
+            t = 1_700_000_000 * 10**9 + i * 10_000_000
+            frame = "gyro_link" if i % 2 else "g"  # varying string length moves the payload
+            writer.write(conn, t, TS.serialize_cdr(_imu(t, float(value), frame), conn.msgtype))
+        msg = T["std_msgs/msg/String"](data="done")
+        writer.write(other, t, TS.serialize_cdr(msg, other.msgtype))
+
+
+@pytest.fixture(scope="module")
+def rate():
+    rng = np.random.default_rng(3)
+    return 2e-5 + 1e-4 * rng.standard_normal(3000)  # white: ARW 1e-5 rad/√s
+
+
+def run_cli(args, capsys):
+    code = main(["allan", *map(str, args)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_reader_round_trip(tmp_path, rate, storage):
+    write_bag(tmp_path / "bag", rate, storage=storage)
+    series = read_imu(tmp_path / "bag")
+    assert series.topic == "/nfs/gyro/rate"
+    np.testing.assert_array_equal(series.rate, rate)
+    np.testing.assert_allclose(np.diff(series.stamps), 0.01, atol=1e-6)
+
+
+def test_cli_json_from_mcap_bag(tmp_path, rate, capsys):
+    write_bag(tmp_path / "bag", rate, skip={1000, 1001})
+    code, out, err = run_cli([tmp_path / "bag", "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["topic"] == "/nfs/gyro/rate" and report["n_samples"] == 2998
+    assert report["rate_hz"] == pytest.approx(RATE_HZ)
+    assert report["sampling"]["gaps"] == 1 and report["sampling"]["missing_samples"] == 2
+    assert "gap" in err and err.count("\n") == 1
+    arw = report["noise"]["arw_deg_per_sqrt_h"]
+    expected = 1e-4 / RATE_HZ**0.5 * 60 * 180 / np.pi  # per-sample std / √f, in °/√h
+    assert arw["value"] == pytest.approx(expected, rel=0.10) and arw["observed"]
+    assert report["allan"]["tau_s"][0] == pytest.approx(0.01)
+    assert set(report["prediction"]["best"]) >= {"two_position", "four_position"}
+
+
+def test_subprocess_bad_bags_give_one_line(tmp_path, rate):
+    write_bag(tmp_path / "bag", rate)
+    truncated = tmp_path / "cut"
+    truncated.mkdir()
+    data = (tmp_path / "bag" / "bag.mcap").read_bytes()
+    (truncated / "cut.mcap").write_bytes(data[: len(data) // 2])
+    (truncated / "metadata.yaml").write_text(
+        (tmp_path / "bag" / "metadata.yaml").read_text().replace("bag.mcap", "cut.mcap")
+    )
+    cases = {
+        "truncated": [truncated],
+        "missing topic": [tmp_path / "bag", "--topic", "/nfs/gyro/nope"],
+        "wrong type": [tmp_path / "bag", "--topic", "/nfs/status"],
+        "missing file": [tmp_path / "absent"],
+    }
+    for name, args in cases.items():
+        proc = subprocess.run(
+            [sys.executable, "-m", "nfs_ros.cli.main", "allan", *map(str, args)],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=60,
+        )
+        assert proc.returncode != 0, name
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("nfs allan: error:"), (name, proc.stderr)
+        assert proc.stdout == "", name
+
+
+def test_reader_errors_are_typed(tmp_path, rate):
+    write_bag(tmp_path / "bag", rate)
+    with pytest.raises(BagError, match="no topic /x"):
+        read_imu(tmp_path / "bag", "/x")
+    with pytest.raises(BagError, match="not sensor_msgs/msg/Imu"):
+        read_imu(tmp_path / "bag", "/nfs/status")
+
+
+def test_csv_and_npy_inputs(tmp_path, rate, capsys):
+    np.save(tmp_path / "r.npy", rate)
+    code, out, _ = run_cli([tmp_path / "r.npy", "--rate", RATE_HZ, "--json"], capsys)
+    assert code == 0
+    from_npy = json.loads(out)
+    t = np.arange(rate.size) / RATE_HZ
+    lines = ["time,rate"] + [f"{float(a)!r},{float(b)!r}" for a, b in zip(t, rate, strict=True)]
+    (tmp_path / "r.csv").write_text("\n".join(lines) + "\n")
+    code, out, _ = run_cli([tmp_path / "r.csv", "--json"], capsys)
+    assert code == 0
+    from_csv = json.loads(out)
+    np.testing.assert_allclose(
+        from_csv["allan"]["adev_deg_per_h"], from_npy["allan"]["adev_deg_per_h"], rtol=1e-12
+    )
+    code, _, err = run_cli([tmp_path / "r.npy"], capsys)
+    assert code == 1 and "--rate" in err
+
+
+def test_write_params_keeps_other_keys_and_comments(tmp_path, rate, capsys):
+    params = tmp_path / "orchestrator.yaml"
+    params.write_text(
+        "# orchestrator parameters\n"
+        "orchestrator:\n"
+        "  ros__parameters:\n"
+        "    latitude_deg: 47.5  # site latitude\n"
+        "    gyro:\n"
+        "      arw_deg_per_sqrt_h: 0.5  # old value\n"
+        "      scale_factor_error_ppm: 100.0  # datasheet\n"
+        "    scheme: four_position\n"
+        "other_node:\n"
+        "  ros__parameters:\n"
+        "    x: 1\n"
+    )
+    np.save(tmp_path / "r.npy", rate)
+    code, out, err = run_cli(
+        [tmp_path / "r.npy", "--rate", RATE_HZ, "--json", "--write-params", params], capsys
+    )
+    assert code == 0, err
+    written = json.loads(out)["written_params"]
+    text = params.read_text()
+    assert "# site latitude" in text and "# datasheet" in text and "# old value" in text
+    data = yaml.safe_load(text)
+    ros = data["orchestrator"]["ros__parameters"]
+    assert ros["latitude_deg"] == 47.5 and ros["scheme"] == "four_position"
+    assert data["other_node"] == {"ros__parameters": {"x": 1}}
+    assert ros["gyro"]["scale_factor_error_ppm"] == 100.0
+    for key in ("arw_deg_per_sqrt_h", "bias_instability_deg_per_h"):
+        assert ros["gyro"][key] == pytest.approx(written[f"gyro.{key}"], rel=1e-5)
+    assert "rate_random_walk_deg_per_h_per_sqrt_h" in ros["gyro"]
+    # a new file gets the ROS layout
+    fresh = tmp_path / "new.yaml"
+    assert (
+        run_cli([tmp_path / "r.npy", "--rate", RATE_HZ, "--write-params", fresh], capsys)[0] == 0
+    )
+    gyro = yaml.safe_load(fresh.read_text())["orchestrator"]["ros__parameters"]["gyro"]
+    assert gyro["arw_deg_per_sqrt_h"] > 0.0
+
+
+def test_plot_is_written(tmp_path, rate, capsys):
+    pytest.importorskip("matplotlib")
+    np.save(tmp_path / "r.npy", rate)
+    png = tmp_path / "allan.png"
+    code, out, _ = run_cli([tmp_path / "r.npy", "--rate", RATE_HZ, "--plot", png], capsys)
+    assert code == 0 and "angle random walk" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
