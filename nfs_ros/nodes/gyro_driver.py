@@ -90,6 +90,7 @@ class GyroDriver(SerialDriverNode):
         self._pub: Any = None
         self.samples = 0
         self.invalid_frames = 0
+        self._last_stamp = 0
 
     def read_config(self) -> None:
         if self.choice("protocol", PROTOCOLS) != "kvh_dsp1760":
@@ -160,7 +161,9 @@ class GyroDriver(SerialDriverNode):
                 self.invalid_frames += 1
                 continue
             if self.active and self._pub is not None:
-                stamp = now_ns - (n - 1 - i) * period_ns
+                # back-date within the chunk, but never before the previous sample
+                stamp = max(now_ns - (n - 1 - i) * period_ns, self._last_stamp + 1)
+                self._last_stamp = stamp
                 self._pub.publish(imu_from_rate(rate, cfg.rate_variance, stamp, cfg.frame_id))
                 published += 1
         self.samples += published
