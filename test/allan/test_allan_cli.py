@@ -3,7 +3,9 @@
 import json
 import subprocess
 import sys
+from collections.abc import Collection, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,7 +23,7 @@ RATE_HZ = 100.0
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _imu(stamp_ns: int, rate: float, frame: str):
+def _imu(stamp_ns: int, rate: float, frame: str) -> Any:
     vec = T["geometry_msgs/msg/Vector3"]
     return T["sensor_msgs/msg/Imu"](
         header=T["std_msgs/msg/Header"](
@@ -39,7 +41,14 @@ def _imu(stamp_ns: int, rate: float, frame: str):
     )
 
 
-def write_bag(path, rate, *, storage=StoragePlugin.MCAP, topic="/nfs/gyro/rate", skip=()):
+def write_bag(
+    path: Path,
+    rate: np.ndarray,
+    *,
+    storage: StoragePlugin = StoragePlugin.MCAP,
+    topic: str = "/nfs/gyro/rate",
+    skip: Collection[int] = (),
+) -> None:
     with Writer(path, version=9, storage_plugin=storage) as writer:
         conn = writer.add_connection(topic, "sensor_msgs/msg/Imu", typestore=TS)
         other = writer.add_connection("/nfs/status", "std_msgs/msg/String", typestore=TS)
@@ -54,19 +63,19 @@ def write_bag(path, rate, *, storage=StoragePlugin.MCAP, topic="/nfs/gyro/rate",
 
 
 @pytest.fixture(scope="module")
-def rate():
+def rate() -> np.ndarray:
     rng = np.random.default_rng(3)
     return 2e-5 + 1e-4 * rng.standard_normal(3000)  # white: ARW 1e-5 rad/√s
 
 
-def run_cli(args, capsys):
+def run_cli(args: Sequence[object], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
     code = main(["allan", *map(str, args)])
     out, err = capsys.readouterr()
     return code, out, err
 
 
 @pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
-def test_reader_round_trip(tmp_path, rate, storage):
+def test_reader_round_trip(tmp_path: Path, rate: np.ndarray, storage: StoragePlugin) -> None:
     write_bag(tmp_path / "bag", rate, storage=storage)
     series = read_imu(tmp_path / "bag")
     assert series.topic == "/nfs/gyro/rate"
@@ -74,7 +83,9 @@ def test_reader_round_trip(tmp_path, rate, storage):
     np.testing.assert_allclose(np.diff(series.stamps), 0.01, atol=1e-6)
 
 
-def test_cli_json_from_mcap_bag(tmp_path, rate, capsys):
+def test_cli_json_from_mcap_bag(
+    tmp_path: Path, rate: np.ndarray, capsys: pytest.CaptureFixture[str]
+) -> None:
     write_bag(tmp_path / "bag", rate, skip={1000, 1001})
     code, out, err = run_cli([tmp_path / "bag", "--json"], capsys)
     assert code == 0, err
@@ -90,7 +101,7 @@ def test_cli_json_from_mcap_bag(tmp_path, rate, capsys):
     assert set(report["prediction"]["best"]) >= {"two_position", "four_position"}
 
 
-def test_subprocess_bad_bags_give_one_line(tmp_path, rate):
+def test_subprocess_bad_bags_give_one_line(tmp_path: Path, rate: np.ndarray) -> None:
     write_bag(tmp_path / "bag", rate)
     truncated = tmp_path / "cut"
     truncated.mkdir()
@@ -99,7 +110,7 @@ def test_subprocess_bad_bags_give_one_line(tmp_path, rate):
     (truncated / "metadata.yaml").write_text(
         (tmp_path / "bag" / "metadata.yaml").read_text().replace("bag.mcap", "cut.mcap")
     )
-    cases = {
+    cases: dict[str, list[object]] = {
         "truncated": [truncated],
         "missing topic": [tmp_path / "bag", "--topic", "/nfs/gyro/nope"],
         "wrong type": [tmp_path / "bag", "--topic", "/nfs/status"],
@@ -119,7 +130,7 @@ def test_subprocess_bad_bags_give_one_line(tmp_path, rate):
         assert proc.stdout == "", name
 
 
-def test_reader_errors_are_typed(tmp_path, rate):
+def test_reader_errors_are_typed(tmp_path: Path, rate: np.ndarray) -> None:
     write_bag(tmp_path / "bag", rate)
     with pytest.raises(BagError, match="no topic /x"):
         read_imu(tmp_path / "bag", "/x")
@@ -127,7 +138,9 @@ def test_reader_errors_are_typed(tmp_path, rate):
         read_imu(tmp_path / "bag", "/nfs/status")
 
 
-def test_csv_and_npy_inputs(tmp_path, rate, capsys):
+def test_csv_and_npy_inputs(
+    tmp_path: Path, rate: np.ndarray, capsys: pytest.CaptureFixture[str]
+) -> None:
     np.save(tmp_path / "r.npy", rate)
     code, out, _ = run_cli([tmp_path / "r.npy", "--rate", RATE_HZ, "--json"], capsys)
     assert code == 0
@@ -145,7 +158,9 @@ def test_csv_and_npy_inputs(tmp_path, rate, capsys):
     assert code == 1 and "--rate" in err
 
 
-def test_write_params_keeps_other_keys_and_comments(tmp_path, rate, capsys):
+def test_write_params_keeps_other_keys_and_comments(
+    tmp_path: Path, rate: np.ndarray, capsys: pytest.CaptureFixture[str]
+) -> None:
     params = tmp_path / "orchestrator.yaml"
     params.write_text(
         "# orchestrator parameters\n"
@@ -185,7 +200,9 @@ def test_write_params_keeps_other_keys_and_comments(tmp_path, rate, capsys):
     assert gyro["arw_deg_per_sqrt_h"] > 0.0
 
 
-def test_plot_is_written(tmp_path, rate, capsys):
+def test_plot_is_written(
+    tmp_path: Path, rate: np.ndarray, capsys: pytest.CaptureFixture[str]
+) -> None:
     pytest.importorskip("matplotlib")
     np.save(tmp_path / "r.npy", rate)
     png = tmp_path / "allan.png"

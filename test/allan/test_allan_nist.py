@@ -28,25 +28,25 @@ def nbs14_1000() -> np.ndarray:
     return np.array(n, dtype=np.float64) / 2147483647.0
 
 
-def _check(tau, adev, reference):
+def _check(tau: np.ndarray, adev: np.ndarray, reference: dict[int, float]) -> None:
     for t, ref in reference.items():
         (k,) = np.flatnonzero(np.isclose(tau, t))
         assert adev[k] == pytest.approx(ref, rel=1e-6), f"τ={t}"
 
 
 @pytest.mark.parametrize("taus", ["octave", "decade", "all"])
-def test_nbs14_10_point(taus):
+def test_nbs14_10_point(taus: str) -> None:
     tau, adev = allan.oadev(NBS14_10, 1.0, taus=taus)
     _check(tau, adev, NBS14_10_OADEV)
 
 
 @pytest.mark.parametrize("taus", ["decade", "all"])
-def test_nbs14_1000_point_phase_path(taus):
+def test_nbs14_1000_point_phase_path(taus: str) -> None:
     tau, adev = allan.oadev(nbs14_1000(), 1.0, taus=taus)
     _check(tau, adev, NBS14_1000_OADEV)
 
 
-def test_nbs14_1000_point_octave_path_matches_phase_path():
+def test_nbs14_1000_point_octave_path_matches_phase_path() -> None:
     y = nbs14_1000()
     tau_o, adev_o = allan.oadev(y, 1.0, taus="octave")
     tau_a, adev_a = allan.oadev(y, 1.0, taus="all")
@@ -55,7 +55,7 @@ def test_nbs14_1000_point_octave_path_matches_phase_path():
     np.testing.assert_allclose(adev_o, adev_a[idx], rtol=1e-12)
 
 
-def test_curve_with_confidence_brackets_the_estimate():
+def test_curve_with_confidence_brackets_the_estimate() -> None:
     curve = allan.allan_deviation(nbs14_1000(), 1.0)
     _check(curve.tau, curve.adev, {1: NBS14_1000_OADEV[1]})
     assert np.all(curve.adev_lo < curve.adev) and np.all(curve.adev < curve.adev_hi)
@@ -64,7 +64,7 @@ def test_curve_with_confidence_brackets_the_estimate():
     assert set(curve.alpha[curve.n_samples // curve.m >= 30].tolist()) == {0}
 
 
-def test_chi2_quantiles_match_tables():
+def test_chi2_quantiles_match_tables() -> None:
     # textbook table values (e.g. NIST/SEMATECH e-Handbook 1.3.6.7.4)
     assert allan.chi2_ppf(0.05, 10) == pytest.approx(3.940, abs=5e-4)
     assert allan.chi2_ppf(0.95, 10) == pytest.approx(18.307, abs=5e-4)
@@ -72,14 +72,14 @@ def test_chi2_quantiles_match_tables():
     assert allan.chi2_ppf(0.01, 100) == pytest.approx(70.065, abs=5e-4)
 
 
-def test_chi2_against_scipy_when_available():
+def test_chi2_against_scipy_when_available() -> None:
     stats = pytest.importorskip("scipy.stats")
     for p in (1e-4, 0.1587, 0.5, 0.8413, 0.999):
         for df in (0.5, 1.0, 2.7, 30.0, 1234.5, 5e4, 3e5):
             assert allan.chi2_ppf(p, df) == pytest.approx(stats.chi2.ppf(p, df), rel=1e-7)
 
 
-def test_edf_white_fm_formula():
+def test_edf_white_fm_formula() -> None:
     # SP 1065 Table 5, white FM, N = 1001, m = 10
     n, m = 1001, 10
     expected = (3 * (n - 1) / (2 * m) - 2 * (n - 2) / n) * 4 * m * m / (4 * m * m + 5)
@@ -89,7 +89,7 @@ def test_edf_white_fm_formula():
         allan.edf_oadev(n, m, 3)
 
 
-def test_noise_identification_of_power_laws():
+def test_noise_identification_of_power_laws() -> None:
     rng = np.random.default_rng(5)
     white = rng.standard_normal(4000)
     assert allan.lag1_noise_alpha(white) == 0
@@ -98,7 +98,7 @@ def test_noise_identification_of_power_laws():
     assert allan.lag1_noise_alpha(white[:20]) is None
 
 
-def test_bad_input_is_refused():
+def test_bad_input_is_refused() -> None:
     with pytest.raises(EstimationError, match="NaN"):
         allan.oadev([1.0, math.nan, 2.0, 3.0], 1.0)
     with pytest.raises(EstimationError, match="NaN"):
@@ -113,7 +113,7 @@ def test_bad_input_is_refused():
         allan.oadev([1.0], 1.0)
 
 
-def test_sampling_report_finds_gaps_and_jitter():
+def test_sampling_report_finds_gaps_and_jitter() -> None:
     t = np.arange(1000) * 0.01
     assert allan.check_sampling(t).regular
     gapped = np.delete(t, [100, 101, 102, 500])

@@ -16,7 +16,18 @@ from nfs_ros.core.simulator import GyroSimConfig, simulate_static_gyro
 N_SAMPLES = 1 << 20
 
 
-def _record(rate_hz, arw, bi, rrw, flicker_tau_min, flicker_tau_max, seed=1):
+Record = tuple[allan.AllanCurve, allan.NoiseTerms]
+
+
+def _record(
+    rate_hz: float,
+    arw: float,
+    bi: float,
+    rrw: float,
+    flicker_tau_min: float,
+    flicker_tau_max: float,
+    seed: float = 1,
+) -> Record:
     cfg = GyroSimConfig(
         arw=arw,
         bias=1e-3,
@@ -28,7 +39,7 @@ def _record(rate_hz, arw, bi, rrw, flicker_tau_min, flicker_tau_max, seed=1):
         flicker_tau_min=flicker_tau_min,
         flicker_tau_max=flicker_tau_max,
     )
-    y = simulate_static_gyro(N_SAMPLES, cfg, seed)
+    y = simulate_static_gyro(N_SAMPLES, cfg, int(seed))
     curve = allan.allan_deviation(y, rate_hz)
     return curve, allan.read_noise_terms(curve)
 
@@ -39,16 +50,16 @@ B = {"rate_hz": 10.0, "arw": 7e-4, "bi": 1.5e-3, "rrw": 5.5e-4}
 
 
 @pytest.fixture(scope="module")
-def record_a():
+def record_a() -> Record:
     return _record(**A, flicker_tau_min=0.005, flicker_tau_max=2e3)
 
 
 @pytest.fixture(scope="module")
-def record_b():
+def record_b() -> Record:
     return _record(**B, flicker_tau_min=0.05, flicker_tau_max=1e3)
 
 
-def test_arw_and_bias_instability_readings(record_a):
+def test_arw_and_bias_instability_readings(record_a: Record) -> None:
     _, terms = record_a
     assert terms.arw.value == pytest.approx(A["arw"], rel=0.10)
     assert terms.arw.observed and terms.arw.slope == pytest.approx(-0.5, abs=0.1)
@@ -59,13 +70,13 @@ def test_arw_and_bias_instability_readings(record_a):
     assert lo < 1.0 < 10.0 < hi  # the flat floor spans decades
 
 
-def test_fit_recovers_arw_and_bias_instability(record_a):
+def test_fit_recovers_arw_and_bias_instability(record_a: Record) -> None:
     _, terms = record_a
     assert terms.fit.arw == pytest.approx(A["arw"], rel=0.10)
     assert terms.fit.bias_instability == pytest.approx(A["bi"], rel=0.10)
 
 
-def test_rate_random_walk_reading_and_fit(record_b):
+def test_rate_random_walk_reading_and_fit(record_b: Record) -> None:
     _, terms = record_b
     rrw = terms.rate_random_walk
     assert rrw.value == pytest.approx(B["rrw"], rel=0.10)
@@ -75,7 +86,7 @@ def test_rate_random_walk_reading_and_fit(record_b):
     assert terms.fit.bias_instability == pytest.approx(B["bi"], rel=0.10)
 
 
-def test_confidence_interval_covers_the_model(record_b):
+def test_confidence_interval_covers_the_model(record_b: Record) -> None:
     curve, terms = record_b
     model = terms.fit.adev(curve.tau)
     inside = (curve.adev_lo <= model) & (model <= curve.adev_hi)
@@ -83,7 +94,7 @@ def test_confidence_interval_covers_the_model(record_b):
     assert curve.alpha[curve.tau > 200].tolist() and set(curve.alpha[curve.tau > 200]) <= {-2, -1}
 
 
-def test_heading_prediction_follows_theory(record_b):
+def test_heading_prediction_follows_theory(record_b: Record) -> None:
     curve, terms = record_b
     lat = math.radians(45.0)
     pred = allan.predict_heading_sigma(curve, terms.fit, lat, total_time=[20.0, 40.0, 300.0])
@@ -100,7 +111,7 @@ def test_heading_prediction_follows_theory(record_b):
     assert full.total_time[0] < t_best < full.total_time[-1]
 
 
-def test_white_noise_prediction_is_the_reference_bound():
+def test_white_noise_prediction_is_the_reference_bound() -> None:
     fit = allan.NoiseFit(0.0, 1e-6, 0.0, 0.0, 0.0, 0.0)
     curve = allan.allan_deviation(np.random.default_rng(2).standard_normal(4096) * 1e-5, 100.0)
     lat = math.radians(30.0)
