@@ -196,3 +196,46 @@ def decode_navsat_latitude(buf: bytes, start: int, end: int, topic: str, index: 
     except (KeyError, IndexError, struct.error) as exc:
         raise _invalid("NavSatFix", topic, index) from exc
     return float("nan") if status < 0 else latitude
+
+
+def encode_imu(
+    template: bytes,
+    stamp_ns: NDArray[np.int64],
+    *,
+    angular_velocity_x: NDArray[np.float64] | None = None,
+    angular_velocity_cov0: NDArray[np.float64] | None = None,
+    orientation: NDArray[np.float64] | None = None,
+) -> list[bytes]:
+    """Many little-endian CDR Imu messages: ``template`` with stamps and fields replaced.
+
+    Args:
+        template: one serialized Imu (CDR_LE) carrying the constant fields and the frame_id.
+        stamp_ns: header stamps, ns since the epoch.
+        angular_velocity_x, angular_velocity_cov0: per-message values (None: template's).
+        orientation: (n, 4) x, y, z, w per message (None: template's).
+
+    Returns:
+        One bytes object per message.
+    """
+    src = np.frombuffer(template, dtype=np.uint8)
+    if src.size < 16 or src[1] != 1:
+        raise ValueError("template must be a little-endian CDR Imu message")
+    (name_len,) = struct.unpack_from("<I", template, 12)
+    fields = 4 + int(_align(12 + name_len, 8))
+    n = stamp_ns.size
+    rows = np.tile(src, (n, 1))
+    stamp = np.asarray(stamp_ns, dtype=np.int64)
+    rows[:, 4:8] = (stamp // 1_000_000_000).astype("<i4").view(np.uint8).reshape(n, 4)
+    rows[:, 8:12] = (stamp % 1_000_000_000).astype("<u4").view(np.uint8).reshape(n, 4)
+
+    def put(offset: int, values: NDArray[np.float64], width: int) -> None:
+        data = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(n, width)
+        rows[:, fields + offset : fields + offset + width] = data
+
+    if angular_velocity_x is not None:
+        put(IMU_ANGULAR_VELOCITY_X, angular_velocity_x, 8)
+    if angular_velocity_cov0 is not None:
+        put(IMU_ANGULAR_VELOCITY_COV0, angular_velocity_cov0, 8)
+    if orientation is not None:
+        put(IMU_ORIENTATION, orientation, 32)
+    return [row.tobytes() for row in rows]

@@ -72,6 +72,7 @@ class BagRecorder:
         *,
         chunk_bytes: int = DEFAULT_CHUNK_BYTES,
         flush_period: float = DEFAULT_FLUSH_PERIOD,
+        compress: bool = False,
         typestore: Typestore | None = None,
     ) -> None:
         """Prepare a recorder; nothing is created before ``open()`` (or ``with``).
@@ -80,6 +81,7 @@ class BagRecorder:
             path: bag directory to create (must not exist).
             chunk_bytes: close an MCAP chunk once it holds this many bytes.
             flush_period: s; close a non-empty chunk at least this often (0 disables the timer).
+            compress: zstd-compress each chunk (MCAP storage compression; rosbag2 reads it).
             typestore: type definitions; default Jazzy plus nfs_interfaces.
         """
         if chunk_bytes <= 0:
@@ -89,6 +91,7 @@ class BagRecorder:
         self.path = Path(path)
         self.chunk_bytes = int(chunk_bytes)
         self.flush_period = float(flush_period)
+        self.compress = bool(compress)
         self._typestore = typestore
         self._lock = threading.RLock()
         self._writer: Writer | None = None
@@ -115,12 +118,20 @@ class BagRecorder:
         Raises:
             BagError: the path exists or cannot be created.
         """
-        from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+        from rosbags.rosbag2 import (
+            CompressionFormat,
+            CompressionMode,
+            StoragePlugin,
+            Writer,
+            WriterError,
+        )
 
         with self._lock:
             if self._writer is not None or self._closed:
                 raise BagError(f"{self.path}: recorder already opened")
             writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+            if self.compress:
+                writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             try:
                 writer.open()
             except (WriterError, OSError) as exc:
