@@ -5,7 +5,7 @@ Configure opens the port and (with ``configure_device``) sends the ``=config``/`
 thread decodes the stream; the two invalid frames after each configuration command and any frame
 with the axis's status bit clear are counted and not published. Sequence gaps are counted as lost
 samples. Each sample is stamped with its arrival time, back-dated within a chunk by the frame
-period, so a burst keeps its spacing.
+period (never before the previous stamp), so a burst keeps its spacing.
 """
 
 from __future__ import annotations
