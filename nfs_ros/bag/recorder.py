@@ -129,10 +129,10 @@ class BagRecorder:
         with self._lock:
             if self._writer is not None or self._closed:
                 raise BagError(f"{self.path}: recorder already opened")
-            writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-            if self.compress:
-                writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             try:
+                writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+                if self.compress:
+                    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
                 writer.open()
             except (WriterError, OSError) as exc:
                 raise BagError(f"{self.path}: cannot create bag ({exc})") from exc
