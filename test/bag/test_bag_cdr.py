@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -9,16 +11,16 @@ from nfs_ros.bag.cdr import decode_imu, decode_joint_state, decode_navsat_latitu
 from nfs_ros.bag.typestore import IMU_TYPE, JOINT_STATE_TYPE, NAV_SAT_FIX_TYPE, nfs_typestore
 from nfs_ros.errors import BagError
 
-TS = nfs_typestore()
-T = TS.types
+TS: Any = nfs_typestore()
+T: Any = TS.types
 FRAMES = ["", "a", "ab", "abc", "abcd", "gyro_lnk", "gyro_link", "a_longer_frame_id_17"]
 
 
-def _header(frame: str, sec: int, nsec: int) -> object:
+def _header(frame: str, sec: int, nsec: int) -> Any:
     return T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](sec, nsec), frame)
 
 
-def _imu(frame: str, i: int) -> object:
+def _imu(frame: str, i: int) -> Any:
     rng = np.random.default_rng(i)
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)

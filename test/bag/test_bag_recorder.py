@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,12 +24,12 @@ from nfs_ros.bag.synthetic import _latched_qos, _sensor_qos
 from nfs_ros.bag.typestore import IMU_TYPE, JOINT_STATE_TYPE, NORTH_FIX_TYPE, nfs_typestore
 from nfs_ros.errors import BagError
 
-TS = nfs_typestore()
-T = TS.types
+TS: Any = nfs_typestore()
+T: Any = TS.types
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _stamp(ns: int) -> object:
+def _stamp(ns: int) -> Any:
     return T["builtin_interfaces/msg/Time"](ns // 10**9, ns % 10**9)
 
 
@@ -76,7 +77,7 @@ def test_round_trip_rosbags_and_fast_reader_agree(tmp_path: Path, compress: bool
     path = tmp_path / "bag"
     stamps, rates = _record(path, 3000, chunk_bytes=64 * 1024, compress=compress)
     with AnyReader([path], default_typestore=TS) as reader:
-        ref = {"/nfs/gyro/rate": [], "/nfs/turntable/joint_states": []}
+        ref: dict[str, list[Any]] = {"/nfs/gyro/rate": [], "/nfs/turntable/joint_states": []}
         for conn, log_time, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             ref[conn.topic].append((log_time, msg))
@@ -113,8 +114,8 @@ def test_offered_qos_is_in_metadata_and_mcap(tmp_path: Path) -> None:
     assert info["/nfs/heading"].qos[0].durability == QosDurability.TRANSIENT_LOCAL
     assert info["/nfs/gyro/rate"].qos[0].reliability == QosReliability.BEST_EFFORT
     with AnyReader([path], default_typestore=TS) as reader:  # rosbags sees the same
-        by_topic = {c.topic: c for c in reader.connections}
-        assert by_topic["/nfs/heading"].ext.offered_qos_profiles[0].depth == 1
+        ext: dict[str, Any] = {c.topic: c.ext for c in reader.connections}
+        assert ext["/nfs/heading"].offered_qos_profiles[0].depth == 1
 
 
 def test_closed_on_exception_and_close_is_idempotent(tmp_path: Path) -> None:
@@ -213,7 +214,7 @@ def test_sigkill_mid_recording_is_readable_to_the_last_chunk(
         child.kill()
         child.wait(timeout=10)
     assert child.returncode == -signal.SIGKILL
-    with pytest.raises(BagError, match="no MCAP footer.*refusing an incomplete bag"):
+    with pytest.raises(BagError, match=r"no MCAP footer.*refusing an incomplete bag"):
         read_bag(path)
     contents = read_bag(path, allow_truncated=True)
     assert not contents.complete and "recording killed" in contents.warning
