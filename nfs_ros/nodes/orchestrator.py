@@ -8,6 +8,7 @@ a 20 Hz tick, never blocking a thread. One run at a time; a second request is re
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -31,8 +32,12 @@ from rcl_interfaces.msg import (
 )
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
@@ -203,28 +208,34 @@ class Orchestrator(Node):
         self._fixes_failed = 0
         self._last_fix: NorthFix | None = None
 
-        data_group = MutuallyExclusiveCallbackGroup()  # one data callback at a time
+        # The 1 kHz streams go to a small intake node on its own executor thread: rclpy takes one
+        # message per wait-set round, and a round over this node's many services and timers (or
+        # a whole bringup's) costs far more than one over three subscriptions.
+        self._intake = Node(
+            f"{node_name}_intake",
+            namespace=self.get_namespace(),
+            context=self.context,
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
+        intake = self._intake
+        self._gyro_sub = intake.create_subscription(
+            Imu, "gyro/rate", self._on_gyro, STREAM_QOS, raw=True
+        )
+        self._tilt_sub = intake.create_subscription(
+            Imu, "inclinometer/tilt", self._on_tilt, STREAM_QOS, raw=True
+        )
+        self._joint_sub = intake.create_subscription(
+            JointState, "turntable/joint_states", self._on_joint, STREAM_QOS, raw=True
+        )
+        intake.create_subscription(NavSatFix, "fix", self._on_navsat, 10)
+        self._intake_executor = SingleThreadedExecutor(context=self.context)
+        self._intake_executor.add_node(intake)
+        self._intake_thread = threading.Thread(
+            target=self._spin_intake, name=f"{node_name}-intake", daemon=True
+        )
+        self._intake_thread.start()
         control_group = ReentrantCallbackGroup()
-        self._gyro_sub = self.create_subscription(
-            Imu, "gyro/rate", self._on_gyro, STREAM_QOS, callback_group=data_group, raw=True
-        )
-        self._tilt_sub = self.create_subscription(
-            Imu,
-            "inclinometer/tilt",
-            self._on_tilt,
-            STREAM_QOS,
-            callback_group=data_group,
-            raw=True,
-        )
-        self._joint_sub = self.create_subscription(
-            JointState,
-            "turntable/joint_states",
-            self._on_joint,
-            STREAM_QOS,
-            callback_group=data_group,
-            raw=True,
-        )
-        self.create_subscription(NavSatFix, "fix", self._on_navsat, 10, callback_group=data_group)
 
         self._heading_pub = self.create_publisher(NorthFix, "heading", LATCHED_QOS)
         self._imu_pub = self.create_publisher(Imu, "heading/imu", LATCHED_QOS)
@@ -269,6 +280,19 @@ class Orchestrator(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         self.config = config  # a run in progress keeps the configuration it started with
         return SetParametersResult(successful=True)
+
+    # -- intake thread ---------------------------------------------------------------------------
+
+    def _spin_intake(self) -> None:
+        with contextlib.suppress(ExternalShutdownException):
+            self._intake_executor.spin()
+
+    def destroy_node(self) -> None:
+        """Stop the intake thread, then destroy both nodes."""
+        self._intake_executor.shutdown(timeout_sec=2.0)
+        self._intake_thread.join(timeout=2.0)
+        self._intake.destroy_node()
+        super().destroy_node()
 
     # -- data callbacks (short: decode, record, feed) --------------------------------------------
 
@@ -539,6 +563,15 @@ class Orchestrator(Node):
             NorthFinderStatus.STATE_SOLVING, progress=1.0, index=index, count=len(positions)
         )
         dwells = await self._wait_dwells(run, len(positions), final=True)
+        self.get_logger().info(
+            "dwells: "
+            + ", ".join(
+                f"{math.degrees(d.angle):.2f} deg {d.duration:.2f} s "
+                f"({d.sample_count} samples, sigma_mean "
+                f"{math.degrees(math.sqrt(d.mean_rate_variance)) * 3600:.4f} deg/h)"
+                for d in dwells
+            )
+        )
         fix = solve(request.scheme, dwells, latitude=request.latitude, errors=config.error_model())
         tilt_dwell = min(dwells, key=lambda d: abs(math.remainder(d.angle, 2 * math.pi)))
         vehicle = to_vehicle(
@@ -572,13 +605,13 @@ class Orchestrator(Node):
                 feedback(STATE_NAMES[state], index, count, progress)
 
         report(NorthFinderStatus.STATE_ROTATING)
+        with self._lock:  # the disturbance guard watches dwells only, never a move
+            run.monitored_dwell_start = None
+            run.monitor.reset()
         reached = await self._rotate_to(position.angle, config)
         tolerance = max(math.radians(config.stationary_tolerance_deg), 1e-9)
         # Wait for the segmenter to see the stationary segment at the angle reached.
         report(NorthFinderStatus.STATE_SETTLING)
-        with self._lock:
-            run.monitored_dwell_start = None
-            run.monitor.reset()
         while True:
             self._guard(run, cancelled)
             with self._lock:
