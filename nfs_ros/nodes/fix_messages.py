@@ -144,3 +144,43 @@ def heading_pose_message(vehicle: VehicleFix, frame_id: str) -> PoseWithCovarian
     covariance[35] = vehicle.fix.variance
     msg.pose.covariance = covariance
     return msg
+
+
+def north_fix_summary(msg: NorthFix) -> dict[str, object]:
+    """A NorthFix as the JSON object of CONTRACT.md section 5 (degrees, 1σ per source)."""
+    budget = {
+        key: math.degrees(math.sqrt(max(getattr(msg, f"variance_{key}"), 0.0)))
+        for key in ("noise", "drift", "scale_factor", "tilt", "indexing", "latitude")
+    }
+    return {
+        "azimuth_deg": math.degrees(msg.azimuth),
+        "sigma_deg": math.degrees(math.sqrt(msg.variance)),
+        "yaw_enu_deg": math.degrees(msg.yaw_enu),
+        "scheme": msg.scheme,
+        "ambiguous": bool(msg.ambiguous),
+        "azimuth_alternative_deg": (
+            math.degrees(msg.azimuth_alternative) if msg.ambiguous else None
+        ),
+        "latitude_deg": math.degrees(msg.latitude),
+        "positions_deg": [math.degrees(a) for a in msg.positions],
+        "budget_deg": budget,
+        "gyro_bias_deg_per_h": math.degrees(msg.gyro_bias) * 3600.0,
+        "measuring_time_s": msg.measuring_time,
+        "duration_s": msg.duration,
+        "reliable": bool(msg.reliable),
+        "warning": msg.warning,
+        "stamp": msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+    }
+
+
+def format_fix(summary: dict[str, object]) -> str:
+    """One human line of a fix summary."""
+    text = (
+        f"heading {summary['azimuth_deg']:.3f} deg +- {summary['sigma_deg']:.3f} deg (1 sigma), "
+        f"{summary['scheme']}, latitude {summary['latitude_deg']:.4f} deg"
+    )
+    if summary["ambiguous"]:
+        text += f"; AMBIGUOUS, mirror solution {summary['azimuth_alternative_deg']:.3f} deg"
+    if not summary["reliable"]:
+        text += f"; flagged: {summary['warning']}"
+    return text

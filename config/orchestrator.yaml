@@ -1,0 +1,64 @@
+# The orchestrator's parameters (CONTRACT.md section 4), with their defaults and ranges.
+# The same file serves the node (./nfs bringup --params FILE, or a launch file) and
+# `./nfs replay BAG --params FILE`. Uncertainties are 1 sigma.
+orchestrator:
+  ros__parameters:
+    # latitude in deg (NaN: use the NavSatFix topic 'fix') (range -90 to 90)
+    latitude_deg: .nan
+    # 1-sigma error of the latitude used, deg (range 0 to 10)
+    latitude_sigma_deg: 0.01
+    # vehicle axis azimuth minus sensitive-axis azimuth at theta=0, deg (range -360 to 360)
+    boresight_offset_deg: 0.0
+    # default scheme: two_position, symmetric_two_position, four_position, multi_position, adaptive
+    scheme: four_position
+    # measuring time per main position, s (range 0.5 to 3600)
+    dwell_time: 30.0
+    # wait after a move before samples count, s (range 0 to 600)
+    settle_time: 2.0
+    # two-position schemes: add a short 90 deg position
+    resolve_quadrant: true
+    # stationary segments with a shorter dwell are ignored, s (range 0 to 600)
+    min_dwell: 0.5
+    # turntable angle change that ends a stationary segment, deg (range 0 to 1)
+    stationary_tolerance_deg: 0.001
+    # timeout of one turntable move, s (range 0.1 to 3600)
+    rotate_timeout: 60.0
+    # a stream silent this long fails the fix, s (range 0.01 to 60)
+    stream_timeout: 1.0
+    # frame_id of the published fix (vehicle frame) (read-only)
+    frame_id: base_link
+    # record every fix as a rosbag2 MCAP bag
+    record: true
+    # directory of the recorded bags
+    bag_dir: bags
+    gyro:
+      # gyro angle random walk, deg/sqrt(h) (range 0 to 10)
+      arw_deg_per_sqrt_h: 0.012
+      # gyro bias instability, deg/h (range 0 to 100)
+      bias_instability_deg_per_h: 0.05
+      # gyro rate random walk, deg/h/sqrt(h) (range 0 to 100)
+      rate_random_walk_deg_per_h_per_sqrt_h: 0.0
+      # 1-sigma scale-factor error, ppm (range 0 to 100000)
+      scale_factor_error_ppm: 100.0
+      # expected gyro sample rate (0: not checked); below 90 % fails the fix (range 0 to 100000)
+      expected_rate_hz: 0.0
+    tilt:
+      # 1-sigma error of the measured tilt per position, deg (range 0 to 5)
+      sigma_deg: 0.005
+      # refuse a fix without inclinometer data
+      required: true
+      # largest platform roll/pitch accepted, deg (range 0 to 45)
+      limit_deg: 3.0
+    turntable:
+      # 1-sigma error of the turntable angle per position, deg (range 0 to 5)
+      index_sigma_deg: 0.005
+    multi_position:
+      # positions of multi_position (range 3 to 72)
+      count: 6
+    disturbance:
+      # length of the chunks whose means are compared within a dwell, s (range 0.05 to 60)
+      chunk_time: 1.0
+      # a chunk mean this many sigma from the dwell's other chunks aborts the fix (range 2 to 1000)
+      threshold_sigma: 6.0
+      # a tilt change within a dwell beyond this aborts the fix, deg (range 0 to 10)
+      tilt_change_deg: 0.02

@@ -1,0 +1,57 @@
+"""`./nfs bringup [--sim] [--params FILE]`: every node in this process (the robot's bringup)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from pathlib import Path
+from types import FrameType
+
+from nfs_ros.nodes.system import (
+    DEFAULT_NAMESPACE,
+    NorthFinderSystem,
+    SystemOptions,
+    default_params_files,
+    init_context,
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sim", action="store_true", help="simulated devices behind the drivers")
+    parser.add_argument(
+        "--params",
+        action="append",
+        type=Path,
+        default=[],
+        metavar="FILE",
+        help="ROS parameter YAML (repeatable; later files win; default: config/*.yaml)",
+    )
+    parser.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node")
+    parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
+
+
+def run(args: argparse.Namespace) -> int:
+    files = default_params_files(args.sim) + list(args.params)
+    context = init_context(args.domain_id)
+    system = NorthFinderSystem(
+        SystemOptions(sim=args.sim, params_files=files, namespace=args.namespace),
+        context=context,
+    )
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        system.start()
+        where = "simulated devices" if args.sim else "the configured ports"
+        print(f"nfs bringup: running in /{args.namespace} on {where}; Ctrl-C stops", flush=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        system.stop()
+        context.try_shutdown()
+    return 0
