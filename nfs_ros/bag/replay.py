@@ -209,26 +209,28 @@ def find_dwells(
         arw_floor=errors.arw,
         bias_instability_floor=errors.bias_instability,
     )
-    # Joint states first, then tilt, then the gyro in bulk: segments stay open for samples
-    # until the gyro stream passes them (the segmenter's rule), so this order loses nothing.
-    order = np.argsort(joints.stamp, kind="stable")
-    for t, angle in zip(
-        joints.stamp[order].tolist(), joints.position[order].tolist(), strict=True
-    ):
-        segmenter.feed_joint(t, angle)
-    last_joint = float(joints.stamp[order[-1]])
+    # Joint states with the tilt samples they cover, then the gyro in bulk: segments stay open
+    # for samples until the gyro stream passes them (the segmenter's rule), so nothing is lost.
+    tilt_t: list[float] = []
+    roll_l: list[float] = []
+    pitch_l: list[float] = []
     if tilt_topic is not None and contents.imu[tilt_topic].stamp.size:
         topics["tilt"] = tilt_topic
         tilt = contents.imu[tilt_topic]
         assert tilt.orientation is not None
         _finite("orientation", tilt_topic, tilt.orientation)
         roll, pitch = _roll_pitch(tilt.orientation)
-        order = np.argsort(tilt.stamp, kind="stable")
-        keep = order[tilt.stamp[order] <= last_joint]
-        for t, r, p in zip(
-            tilt.stamp[keep].tolist(), roll[keep].tolist(), pitch[keep].tolist(), strict=True
-        ):
-            segmenter.feed_tilt(t, r, p)
+        o = np.argsort(tilt.stamp, kind="stable")
+        tilt_t, roll_l, pitch_l = tilt.stamp[o].tolist(), roll[o].tolist(), pitch[o].tolist()
+    order = np.argsort(joints.stamp, kind="stable")
+    joint_stamps, angles = joints.stamp[order].tolist(), joints.position[order].tolist()
+    k = 0
+    for t, angle in zip(joint_stamps, angles, strict=True):
+        segmenter.feed_joint(t, angle)
+        while k < len(tilt_t) and tilt_t[k] <= t:  # covered now: routed at once
+            segmenter.feed_tilt(tilt_t[k], roll_l[k], pitch_l[k])
+            k += 1
+    last_joint = joint_stamps[-1]
     order = np.argsort(gyro.stamp, kind="stable")
     stamps = gyro.stamp[order]
     covered = int(np.searchsorted(stamps, last_joint, side="right"))  # later ones are dropped
