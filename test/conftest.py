@@ -5,6 +5,7 @@ rclpy is imported inside the fixtures so that the pure layers' tests run without
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
@@ -52,10 +53,8 @@ class SpinningExecutor:
     def _spin(self) -> None:
         from rclpy.executors import ExternalShutdownException
 
-        try:
+        with contextlib.suppress(ExternalShutdownException):
             self.executor.spin()
-        except ExternalShutdownException:
-            pass
 
     def add(self, *nodes: Any) -> None:
         for node in nodes:

@@ -106,7 +106,9 @@ def wait_for(future: Any, timeout: float) -> Any:
     return future.result()
 
 
-def test_rotate_and_find_north_round_trip_over_dds(ros_context: Any, spinning_executor: Any) -> None:
+def test_rotate_and_find_north_round_trip_over_dds(
+    ros_context: Any, spinning_executor: Any
+) -> None:
     """Two nodes in one process, private context and domain: both services answer intact."""
     from nfs_interfaces.msg import NorthFix
     from nfs_interfaces.srv import FindNorth, Rotate
