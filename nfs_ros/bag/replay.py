@@ -176,6 +176,18 @@ def _latitude(
     )
 
 
+def make_segmenter(params: OrchestratorConfig) -> DwellSegmenter:
+    """The DwellSegmenter the orchestrator builds from these parameters."""
+    errors = params.error_model()
+    return DwellSegmenter(
+        settle_time=params.settle_time,
+        tolerance=math.radians(params.stationary_tolerance_deg),
+        min_dwell=params.min_dwell,
+        arw_floor=errors.arw,
+        bias_instability_floor=errors.bias_instability,
+    )
+
+
 def find_dwells(
     contents: BagContents, params: OrchestratorConfig
 ) -> tuple[DwellSegmenter, dict[str, str]]:
@@ -201,14 +213,7 @@ def find_dwells(
     _finite("angular_velocity.x", gyro_topic, gyro.angular_velocity_x)
     _finite("stamp", joint_topic, joints.stamp)
     _finite("position", joint_topic, joints.position)
-    errors = params.error_model()
-    segmenter = DwellSegmenter(
-        settle_time=params.settle_time,
-        tolerance=math.radians(params.stationary_tolerance_deg),
-        min_dwell=params.min_dwell,
-        arw_floor=errors.arw,
-        bias_instability_floor=errors.bias_instability,
-    )
+    segmenter = make_segmenter(params)
     # Joint states with the tilt samples they cover, then the gyro in bulk: segments stay open
     # for samples until the gyro stream passes them (the segmenter's rule), so nothing is lost.
     tilt_t: list[float] = []

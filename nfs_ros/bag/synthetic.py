@@ -29,7 +29,6 @@ from nfs_ros.bag.typestore import (
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve
 from nfs_ros.core.schemes import plan
-from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.core.simulator import (
     DEFAULT_TURNTABLE,
     BaseTilt,
@@ -253,14 +252,9 @@ def _navsat(ts: Any, ns: int, latitude_deg: float) -> bytes:
 
 def live_fix(spec: SyntheticFix, streams: Streams, params: OrchestratorConfig) -> Fix:
     """The fix the orchestrator would compute: every message fed one by one in log order."""
-    errors = params.error_model()
-    seg = DwellSegmenter(
-        settle_time=params.settle_time,
-        tolerance=math.radians(params.stationary_tolerance_deg),
-        min_dwell=params.min_dwell,
-        arw_floor=errors.arw,
-        bias_instability_floor=errors.bias_instability,
-    )
+    from nfs_ros.bag.replay import make_segmenter
+
+    seg = make_segmenter(params)
     events: list[tuple[int, int, float, float]] = []
     events += [(int(n), 1, r, 0.0) for n, r in zip(streams.gyro_ns, streams.rate, strict=True)]
     events += [(int(n), 0, a, 0.0) for n, a in zip(streams.joint_ns, streams.angle, strict=True)]
@@ -278,7 +272,7 @@ def live_fix(spec: SyntheticFix, streams: Streams, params: OrchestratorConfig) -
         else:
             seg.feed_tilt(t, a, b)
     seg.close()
-    return solve(spec.scheme, seg.dwells, latitude=spec.latitude, errors=errors)
+    return solve(spec.scheme, seg.dwells, latitude=spec.latitude, errors=params.error_model())
 
 
 def write_synthetic_bag(
