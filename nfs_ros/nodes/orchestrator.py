@@ -622,7 +622,7 @@ class Orchestrator(Node):
                 if at_target and start is not None and run.monitored_dwell_start is None:
                     run.monitored_dwell_start = start
             if run.monitored_dwell_start is not None and measured > 0.0:
-                report(NorthFinderStatus.STATE_MEASURING, measured)
+                report(NorthFinderStatus.STATE_MEASURING, min(measured, position.dwell))
             if run.monitored_dwell_start is not None and measured >= position.dwell:
                 break
             await self._tick()

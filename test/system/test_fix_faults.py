@@ -1,0 +1,95 @@
+"""Faults during a fix end in a clear failure: turntable home, no fix published, bag intact."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import pytest
+from conftest import Harness, wait_until
+
+pytestmark = pytest.mark.system
+
+
+def call_in_background(harness: Harness, **fields: Any) -> tuple[threading.Thread, list[Any]]:
+    answers: list[Any] = []
+    thread = threading.Thread(
+        target=lambda: answers.append(harness.call_find_north(**fields)), daemon=True
+    )
+    thread.start()
+    return thread, answers
+
+
+def wait_measuring(harness: Harness, position: int) -> None:
+    wait_until(
+        lambda: any(
+            s.state_name == "measuring" and s.position_index >= position
+            for s in list(harness.statuses)
+        ),
+        30.0,
+        f"measuring at position {position}",
+    )
+
+
+def assert_failed_cleanly(harness: Harness, answer: Any, reason: str) -> None:
+    from nfs_ros.bag.reader import read_bag
+
+    assert not answer.success
+    assert reason in answer.message, answer.message
+    wait_until(lambda: abs(harness.turntable_angle()) < 1e-3, 15.0, "the turntable at home")
+    assert harness.headings == []
+    wait_until(
+        lambda: any(s.state_name == "failed" for s in list(harness.statuses)), 5.0, "failed"
+    )
+    failed = [s for s in harness.statuses if s.state_name == "failed"][-1]
+    assert reason in failed.last_failure
+    bags = sorted(harness.bag_dir.iterdir())
+    assert len(bags) == 1
+    contents = read_bag(bags[0])  # closed properly: no truncation allowed
+    assert contents.complete
+    gyro = next(v for k, v in contents.imu.items() if k.endswith("gyro/rate"))
+    assert gyro.stamp.size > 100
+
+
+def test_gyro_stops_mid_dwell(harness: Harness) -> None:
+    thread, answers = call_in_background(harness, dwell_time=4.0)
+    wait_measuring(harness, 1)
+    harness.system.rig.gyro.pause()
+    thread.join(timeout=30.0)
+    harness.system.rig.gyro.resume()
+    assert answers, "no answer"
+    assert_failed_cleanly(harness, answers[0], "gyro/rate silent")
+
+
+def test_turntable_stalls(harness: Harness) -> None:
+    thread, answers = call_in_background(harness, dwell_time=2.0)
+    wait_measuring(harness, 0)
+    world = harness.system.rig.world
+    world.set_stalled(True)
+    thread.join(timeout=10.0)
+    # While it is stalled the answer must already have come (rotate times out and says why).
+    world.set_stalled(False)
+    thread.join(timeout=30.0)
+    assert answers, "no answer"
+    assert_failed_cleanly(harness, answers[0], "turntable failed to reach")
+
+
+def test_bump_during_a_dwell_aborts(harness: Harness) -> None:
+    thread, answers = call_in_background(harness, dwell_time=4.0)
+    wait_measuring(harness, 1)
+    time.sleep(1.5)  # let the guard see a few quiet chunks first
+    harness.system.rig.world.bump(math.radians(0.2), 0.3)  # 0.2 deg/s for 0.3 s
+    thread.join(timeout=30.0)
+    assert answers, "no answer"
+    assert_failed_cleanly(harness, answers[0], "the vehicle moved")
+
+
+def test_busy_request_is_refused(harness: Harness) -> None:
+    thread, answers = call_in_background(harness, dwell_time=2.0)
+    wait_measuring(harness, 0)
+    second = harness.call_find_north()
+    assert not second.success and "busy" in second.message
+    thread.join(timeout=60.0)
+    assert answers and answers[0].success, answers

@@ -1,0 +1,123 @@
+"""A fix through the real graph: simulated devices, real drivers over ptys, DDS, the bag."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+from conftest import Harness, angle_error_deg, wait_until
+
+pytestmark = pytest.mark.system
+
+
+def test_service_fix_is_correct_published_recorded_and_replays_exactly(harness: Harness) -> None:
+    from nfs_ros.bag.replay import replay
+
+    answer = harness.call_find_north()
+    assert answer.success, answer.message
+    fix = answer.fix
+    sigma_deg = math.degrees(math.sqrt(fix.variance))
+    error = angle_error_deg(math.degrees(fix.azimuth), harness.truth_deg)
+    assert abs(error) < 4.0 * sigma_deg, f"error {error:.3f} deg vs sigma {sigma_deg:.3f}"
+    assert fix.scheme == "four_position"
+    assert fix.latitude == pytest.approx(math.radians(40.0))  # from the simulated NavSatFix
+    assert len(fix.positions) == 4
+    budget = sum(
+        getattr(fix, f"variance_{k}")
+        for k in ("noise", "drift", "scale_factor", "tilt", "indexing", "latitude")
+    )
+    assert budget == pytest.approx(fix.variance, rel=1e-9)
+    assert math.isnan(fix.azimuth_alternative) and not fix.ambiguous
+    assert fix.yaw_enu == pytest.approx(math.remainder(math.pi / 2 - fix.azimuth, 2 * math.pi))
+
+    wait_until(lambda: len(harness.headings) == 1, 5.0, "the heading message")
+    assert harness.headings[0].azimuth == fix.azimuth
+    wait_until(lambda: abs(harness.turntable_angle()) < 1e-3, 10.0, "the turntable at home")
+    assert any(s.state_name == "measuring" for s in harness.statuses)
+    assert any(s.state_name == "done" for s in harness.statuses)
+
+    # The bag the fix recorded replays offline to the same fix.
+    bag = answer.message.rsplit("; bag ", 1)[1]
+    again = replay(bag, params=harness.system.orchestrator.config)
+    assert again.azimuth == pytest.approx(fix.azimuth, abs=1e-9)
+    assert again.fix.variance == pytest.approx(fix.variance, rel=1e-9)
+    assert again.scheme_source == "recorded NorthFix"
+    assert len(again.dwells) == 4
+
+
+def test_action_gives_feedback_and_a_fix(harness: Harness) -> None:
+    from nfs_interfaces.action import FindNorth
+    from rclpy.action import ActionClient
+
+    from conftest import wait_future
+
+    client = ActionClient(harness.client, FindNorth, "find_north")
+    assert client.wait_for_server(timeout_sec=10.0)
+    feedback: list[Any] = []
+    goal = wait_future(
+        client.send_goal_async(
+            FindNorth.Goal(scheme="two_position", dwell_time=2.0),
+            feedback_callback=lambda m: feedback.append(m.feedback),
+        ),
+        10.0,
+    )
+    assert goal.accepted
+    result = wait_future(goal.get_result_async(), 60.0).result
+    assert result.success, result.message
+    error = angle_error_deg(math.degrees(result.fix.azimuth), harness.truth_deg)
+    assert abs(error) < 4.0 * math.degrees(math.sqrt(result.fix.variance))
+    assert not result.fix.ambiguous  # the quadrant position resolved the sign
+    assert len(result.fix.positions) == 3
+    phases = {f.phase for f in feedback}
+    assert {"rotating", "measuring"} <= phases
+    progress = [f.progress for f in feedback]
+    assert progress == sorted(progress) and 0.0 <= progress[0] and progress[-1] <= 1.0
+    assert max(f.position_count for f in feedback) == 3
+
+
+def test_cancel_stops_returns_home_publishes_nothing(harness: Harness) -> None:
+    from nfs_interfaces.action import FindNorth
+    from rclpy.action import ActionClient
+
+    from conftest import wait_future
+
+    client = ActionClient(harness.client, FindNorth, "find_north")
+    assert client.wait_for_server(timeout_sec=10.0)
+    feedback: list[Any] = []
+    goal = wait_future(
+        client.send_goal_async(
+            FindNorth.Goal(dwell_time=5.0), feedback_callback=lambda m: feedback.append(m)
+        ),
+        10.0,
+    )
+    wait_until(lambda: any(f.feedback.position_index >= 1 for f in feedback), 30.0, "position 2")
+    wait_future(goal.cancel_goal_async(), 10.0)
+    result = wait_future(goal.get_result_async(), 30.0)
+    assert not result.result.success
+    assert "cancel" in result.result.message
+    wait_until(lambda: abs(harness.turntable_angle()) < 1e-3, 10.0, "the turntable at home")
+    assert harness.headings == []
+
+
+def test_requests_that_cannot_be_honoured_are_refused(harness: Harness) -> None:
+    nan = harness.call_find_north(use_latitude=True, latitude=math.nan)
+    assert not nan.success and "latitude must be finite" in nan.message
+    scheme = harness.call_find_north(scheme="three_and_a_half")
+    assert not scheme.success and "unknown scheme" in scheme.message
+    dwell = harness.call_find_north(dwell_time=-1.0)
+    assert not dwell.success and "dwell_time" in dwell.message
+    assert harness.headings == []
+
+
+@pytest.mark.orchestrator(latitude_deg=math.nan)
+def test_no_latitude_no_fix(harness: Harness) -> None:
+    """Without the parameter and without a NavSatFix there is no fix at all."""
+    harness.system.orchestrator._navsat_latitude = None
+    navsat = harness.system._navsat_node
+    assert navsat is not None
+    harness.system._executor.remove_node(navsat)
+    harness.system.orchestrator._navsat_latitude = None
+    answer = harness.call_find_north()
+    assert not answer.success
+    assert "no latitude" in answer.message
