@@ -1,6 +1,7 @@
 # The orchestrator's parameters (CONTRACT.md section 4), with their defaults and ranges.
 # The same file serves the node (./nfs bringup --params FILE, or a launch file) and
 # `./nfs replay BAG --params FILE`. Uncertainties are 1 sigma.
+# Written by tools/write_orchestrator_yaml.py from nfs_ros/core/config.py.
 orchestrator:
   ros__parameters:
     # latitude in deg (NaN: use the NavSatFix topic 'fix') (range -90 to 90)
@@ -25,6 +26,12 @@ orchestrator:
     rotate_timeout: 60.0
     # a stream silent this long fails the fix, s (range 0.01 to 60)
     stream_timeout: 1.0
+    # observe instead of drive: a fix from whatever dwells the streams show (bag playback)
+    passive: false
+    # passive: the observation ends once the streams are silent this long, s (range 0.1 to 600)
+    passive_idle_time: 2.0
+    # passive: fail when no data arrives within this long of the request, s (range 0.1 to 3600)
+    passive_start_timeout: 30.0
     # frame_id of the published fix (vehicle frame) (read-only)
     frame_id: base_link
     # record every fix as a rosbag2 MCAP bag

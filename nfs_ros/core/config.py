@@ -115,6 +115,26 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         0.0,
         10.0,
     ),
+    # -- passive mode: observe the streams (bag playback), never move the turntable
+    ParamSpec(
+        "passive",
+        False,
+        "observe instead of drive: a fix from whatever dwells the streams show (bag playback)",
+    ),
+    ParamSpec(
+        "passive_idle_time",
+        2.0,
+        "passive: the observation ends once the streams are silent this long, s",
+        0.1,
+        600.0,
+    ),
+    ParamSpec(
+        "passive_start_timeout",
+        30.0,
+        "passive: fail when no data arrives within this long of the request, s",
+        0.1,
+        3600.0,
+    ),
     # -- output
     ParamSpec(
         "frame_id", "base_link", "frame_id of the published fix (vehicle frame)", read_only=True
@@ -154,6 +174,9 @@ class OrchestratorConfig:
     disturbance_chunk_time: float
     disturbance_threshold_sigma: float
     disturbance_tilt_change_deg: float
+    passive: bool
+    passive_idle_time: float
+    passive_start_timeout: float
     frame_id: str
     record: bool
     bag_dir: str

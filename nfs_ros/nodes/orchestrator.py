@@ -45,7 +45,7 @@ from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState, NavSatFix
 
 from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig, ParamSpec
-from nfs_ros.core.estimators import solve
+from nfs_ros.core.estimators import solve, solve_positions
 from nfs_ros.core.guards import DisturbanceMonitor
 from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
 from nfs_ros.core.segmenter import DwellSegmenter
@@ -113,6 +113,7 @@ class FixRequest:
     dwell_time: float
     latitude: float
     latitude_source: str
+    scheme_given: bool = True  # False: the configured default was taken
 
 
 class FixRun:
@@ -369,6 +370,7 @@ class Orchestrator(Node):
         latitude: float,
         config: OrchestratorConfig,
     ) -> FixRequest:
+        given = bool(scheme)
         scheme = scheme or config.scheme
         if scheme not in SCHEMES:
             raise ConfigError(f"unknown scheme '{scheme}'; known: {', '.join(SCHEMES)}")
@@ -378,11 +380,11 @@ class Orchestrator(Node):
         if use_latitude:
             if not math.isfinite(latitude) or abs(latitude) > math.pi / 2:
                 raise ConfigError(f"latitude must be finite and within +-pi/2 rad, got {latitude}")
-            return FixRequest(scheme, dwell, latitude, "request")
+            return FixRequest(scheme, dwell, latitude, "request", given)
         if config.latitude is not None:
-            return FixRequest(scheme, dwell, config.latitude, "parameter latitude_deg")
+            return FixRequest(scheme, dwell, config.latitude, "parameter latitude_deg", given)
         if self._navsat_latitude is not None:
-            return FixRequest(scheme, dwell, self._navsat_latitude, "NavSatFix topic 'fix'")
+            return FixRequest(scheme, dwell, self._navsat_latitude, "NavSatFix topic 'fix'", given)
         raise ConfigError(
             "no latitude: set parameter latitude_deg, pass use_latitude and latitude, "
             "or publish sensor_msgs/NavSatFix on 'fix'"
@@ -475,7 +477,8 @@ class Orchestrator(Node):
             self._fail(str(exc))
             return False, str(exc), None
         try:
-            self._check_streams_or_raise(config)
+            if not config.passive:
+                self._check_streams_or_raise(config)
         except FixAbortedError as exc:
             self._fail(str(exc))
             return False, str(exc), None
@@ -486,7 +489,10 @@ class Orchestrator(Node):
         message = ""
         published: NorthFix | None = None
         try:
-            fix, vehicle = await self._sequence(run, feedback, cancelled)
+            if config.passive:
+                fix, vehicle = await self._observe(run, cancelled)
+            else:
+                fix, vehicle = await self._sequence(run, feedback, cancelled)
             published = north_fix_message(vehicle, config.frame_id)
             self._publish_fix(vehicle, published, run)
             message = (
@@ -510,7 +516,7 @@ class Orchestrator(Node):
                 self._run = None
             if recorder is not None:
                 self._close_recorder(recorder, run)
-        home_error = await self._go_home(config)
+        home_error = "" if config.passive else await self._go_home(config)
         if success:
             self._fixes_done += 1
             self._set_state(NorthFinderStatus.STATE_DONE, progress=1.0)
@@ -573,17 +579,60 @@ class Orchestrator(Node):
             )
         )
         fix = solve(request.scheme, dwells, latitude=request.latitude, errors=config.error_model())
+        return fix, self._vehicle(run, fix, dwells, time.monotonic() - first_move)
+
+    def _vehicle(self, run: FixRun, fix: Fix, dwells: list[Dwell], duration: float) -> VehicleFix:
+        """The fix for the vehicle axis; roll and pitch from the dwell nearest θ = 0."""
+        config = run.config
         tilt_dwell = min(dwells, key=lambda d: abs(math.remainder(d.angle, 2 * math.pi)))
-        vehicle = to_vehicle(
+        return to_vehicle(
             fix,
             boresight_offset=math.radians(config.boresight_offset_deg),
             roll=tilt_dwell.roll,
             pitch=tilt_dwell.pitch,
             tilt_variance=tilt_dwell.tilt_variance + config.error_model().tilt_sigma ** 2,
             stamp=dwells[-1].t_end,
-            duration=time.monotonic() - first_move,
+            duration=duration,
         )
-        return fix, vehicle
+
+    async def _observe(self, run: FixRun, cancelled: Callable[[], bool]) -> tuple[Fix, VehicleFix]:
+        """Passive mode: segment whatever the streams show until they fall silent, then solve.
+
+        The turntable is never commanded (a bag player, or another process, moves it); the
+        disturbance guard is off since nobody planned the dwells.
+        """
+        config, request = run.config, run.request
+        started = time.monotonic()
+        gyro_count = self._streams["gyro"].count
+        self._set_state(NorthFinderStatus.STATE_MEASURING)
+        while True:
+            if cancelled():
+                raise FixAbortedError("cancelled")
+            if run.failure is not None:
+                raise FixAbortedError(run.failure)
+            now = time.monotonic()
+            seen = self._streams["gyro"].count > gyro_count
+            if not seen and now - started > config.passive_start_timeout:
+                raise FixAbortedError(
+                    f"passive: no gyro/rate data within {config.passive_start_timeout} s"
+                )
+            quiet = min(self._streams[k].silent_for(now) for k in ("gyro", "joint"))
+            if seen and quiet > config.passive_idle_time:
+                break
+            await self._tick()
+        self._set_state(NorthFinderStatus.STATE_SOLVING, progress=1.0)
+        with self._lock:
+            run.segmenter.close()
+            dwells = run.segmenter.dwells
+            skipped = run.segmenter.skipped
+        if not dwells:
+            detail = f": {'; '.join(skipped[:3])}" if skipped else ""
+            raise FixAbortedError(f"passive: the streams showed no dwell{detail}")
+        scheme = request.scheme if request.scheme_given else None
+        fix = solve_positions(
+            dwells, latitude=request.latitude, errors=config.error_model(), scheme=scheme
+        )
+        return fix, self._vehicle(run, fix, dwells, dwells[-1].t_end - dwells[0].t_start)
 
     async def _dwell_at(
         self,
