@@ -387,10 +387,11 @@ def _sensor_qos() -> Any:
     from nfs_ros.bag.qos import INFINITE_NSEC, INFINITE_SEC
 
     inf = QosTime(INFINITE_SEC, INFINITE_NSEC)
+    # What the drivers offer (nfs_ros/nodes/qos.py STREAM_QOS): reliable, deep history.
     return Qos(
         QosHistory.KEEP_LAST,
-        100,
-        QosReliability.BEST_EFFORT,
+        2000,
+        QosReliability.RELIABLE,
         QosDurability.VOLATILE,
         inf,
         inf,

@@ -72,7 +72,7 @@ def test_play_into_a_subscriber_keeps_bytes_counts_timing_and_qos(
     # never ahead of the schedule: the span received is at least the bag's span over the rate
     assert times[-1] - times[0] >= 0.95 * stats.bag_duration / RATE
     assert seen_qos["/nfs/heading"].durability == DurabilityPolicy.TRANSIENT_LOCAL
-    assert seen_qos["/nfs/gyro/rate"].reliability == ReliabilityPolicy.BEST_EFFORT
+    assert seen_qos["/nfs/gyro/rate"].reliability == ReliabilityPolicy.RELIABLE
 
 
 def test_bad_arguments_are_refused(ros_context: Any, tmp_path: Path) -> None:

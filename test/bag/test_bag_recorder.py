@@ -107,12 +107,12 @@ def test_offered_qos_is_in_metadata_and_mcap(tmp_path: Path) -> None:
         t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
         for t in meta["topics_with_message_count"]
     }
-    assert qos["/nfs/gyro/rate"][0]["reliability"] == "best_effort"
+    assert qos["/nfs/gyro/rate"][0]["reliability"] == "reliable"
     assert qos["/nfs/heading"][0]["durability"] == "transient_local"
     assert qos["/nfs/heading"][0]["depth"] == 1
     info, _ = read_raw(path)
     assert info["/nfs/heading"].qos[0].durability == QosDurability.TRANSIENT_LOCAL
-    assert info["/nfs/gyro/rate"].qos[0].reliability == QosReliability.BEST_EFFORT
+    assert info["/nfs/gyro/rate"].qos[0].reliability == QosReliability.RELIABLE
     with AnyReader([path], default_typestore=TS) as reader:  # rosbags sees the same
         ext: dict[str, Any] = {c.topic: c.ext for c in reader.connections}
         assert ext["/nfs/heading"].offered_qos_profiles[0].depth == 1

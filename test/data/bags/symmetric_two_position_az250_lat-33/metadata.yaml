@@ -27,7 +27,7 @@ rosbag2_bagfile_information:
         deadline:
           nsec: 854775807
           sec: 9223372036
-        depth: 100
+        depth: 2000
         durability: volatile
         history: keep_last
         lifespan:
@@ -37,7 +37,7 @@ rosbag2_bagfile_information:
         liveliness_lease_duration:
           nsec: 854775807
           sec: 9223372036
-        reliability: best_effort
+        reliability: reliable
       serialization_format: cdr
       type: sensor_msgs/msg/Imu
       type_description_hash: 
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
         deadline:
           nsec: 854775807
           sec: 9223372036
-        depth: 100
+        depth: 2000
         durability: volatile
         history: keep_last
         lifespan:
@@ -60,7 +60,7 @@ rosbag2_bagfile_information:
         liveliness_lease_duration:
           nsec: 854775807
           sec: 9223372036
-        reliability: best_effort
+        reliability: reliable
       serialization_format: cdr
       type: sensor_msgs/msg/JointState
       type_description_hash: 
@@ -73,7 +73,7 @@ rosbag2_bagfile_information:
         deadline:
           nsec: 854775807
           sec: 9223372036
-        depth: 100
+        depth: 2000
         durability: volatile
         history: keep_last
         lifespan:
@@ -83,7 +83,7 @@ rosbag2_bagfile_information:
         liveliness_lease_duration:
           nsec: 854775807
           sec: 9223372036
-        reliability: best_effort
+        reliability: reliable
       serialization_format: cdr
       type: sensor_msgs/msg/Imu
       type_description_hash: 
@@ -96,7 +96,7 @@ rosbag2_bagfile_information:
         deadline:
           nsec: 854775807
           sec: 9223372036
-        depth: 100
+        depth: 2000
         durability: volatile
         history: keep_last
         lifespan:
@@ -106,7 +106,7 @@ rosbag2_bagfile_information:
         liveliness_lease_duration:
           nsec: 854775807
           sec: 9223372036
-        reliability: best_effort
+        reliability: reliable
       serialization_format: cdr
       type: sensor_msgs/msg/NavSatFix
       type_description_hash: 
