@@ -13,7 +13,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -72,6 +72,12 @@ STATE_NAMES = {
     NorthFinderStatus.STATE_DONE: "done",
     NorthFinderStatus.STATE_FAILED: "failed",
 }
+
+
+NO_LATITUDE = (
+    "no latitude: set parameter latitude_deg, pass use_latitude and latitude, "
+    "or publish sensor_msgs/NavSatFix on 'fix'"
+)
 
 
 def stamp_seconds(sec: int, nanosec: int) -> float:
@@ -385,10 +391,9 @@ class Orchestrator(Node):
             return FixRequest(scheme, dwell, config.latitude, "parameter latitude_deg", given)
         if self._navsat_latitude is not None:
             return FixRequest(scheme, dwell, self._navsat_latitude, "NavSatFix topic 'fix'", given)
-        raise ConfigError(
-            "no latitude: set parameter latitude_deg, pass use_latitude and latitude, "
-            "or publish sensor_msgs/NavSatFix on 'fix'"
-        )
+        if config.passive:  # the observed streams may bring a NavSatFix: decided at the end
+            return FixRequest(scheme, dwell, math.nan, "pending", given)
+        raise ConfigError(NO_LATITUDE)
 
     def _claim(self) -> bool:
         with self._lock:
@@ -498,7 +503,7 @@ class Orchestrator(Node):
             message = (
                 f"{request.scheme}: azimuth {math.degrees(vehicle.azimuth):.3f} deg "
                 f"+- {math.degrees(math.sqrt(fix.variance)):.3f} (1 sigma), "
-                f"latitude from {request.latitude_source}"
+                f"latitude from {run.request.latitude_source}"
             )
             if fix.ambiguous:
                 message += (
@@ -628,9 +633,17 @@ class Orchestrator(Node):
         if not dwells:
             detail = f": {'; '.join(skipped[:3])}" if skipped else ""
             raise FixAbortedError(f"passive: the streams showed no dwell{detail}")
+        latitude = request.latitude
+        if math.isnan(latitude):
+            if self._navsat_latitude is None:
+                raise FixAbortedError(NO_LATITUDE)
+            latitude = self._navsat_latitude
+            run.request = replace(
+                request, latitude=latitude, latitude_source="NavSatFix topic 'fix'"
+            )
         scheme = request.scheme if request.scheme_given else None
         fix = solve_positions(
-            dwells, latitude=request.latitude, errors=config.error_model(), scheme=scheme
+            dwells, latitude=latitude, errors=config.error_model(), scheme=scheme
         )
         return fix, self._vehicle(run, fix, dwells, dwells[-1].t_end - dwells[0].t_start)
 

@@ -1,0 +1,75 @@
+"""A recorded fix replayed through the live graph: the player feeds a passive orchestrator."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from conftest import angle_error_deg, wait_future
+
+pytestmark = pytest.mark.system
+
+BAGS = Path(__file__).resolve().parents[1] / "data" / "bags"
+TRUTH = json.loads((BAGS / "truth.json").read_text())
+
+
+@pytest.mark.parametrize(
+    ("name", "namespace"),
+    [("four_position_az037_lat48", "nfs"), ("foreign_multi_position_az310_lat10", "")],
+)
+def test_played_bag_gives_the_fix_within_its_uncertainty(
+    ros_context: Any, spinning_executor: Any, name: str, namespace: str
+) -> None:
+    from nfs_interfaces.srv import FindNorth
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from nfs_ros.bag.player import play
+    from nfs_ros.bag.reader import read_raw
+    from nfs_ros.nodes.orchestrator import Orchestrator
+
+    truth = TRUTH[name]
+    overrides = {
+        "passive": True,
+        "passive_idle_time": 1.0,
+        "record": False,
+        "settle_time": float(truth["settle_time"]),
+    }
+    orchestrator = Orchestrator(
+        namespace=namespace or "/",
+        context=ros_context,
+        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+    )
+    client_node = Node("play_client", namespace=namespace or "/", context=ros_context)
+    spinning_executor.add(orchestrator, client_node)
+    client = client_node.create_client(FindNorth, "find_north")
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(FindNorth.Request())
+    time.sleep(0.5)  # the request is in: observation has begun
+
+    info, _ = read_raw(BAGS / name)
+    raw_topics = [t for t in info if not t.endswith("heading")]  # the orchestrator makes those
+    stats: list[Any] = []
+    player = threading.Thread(
+        target=lambda: stats.append(
+            play(BAGS / name, context=ros_context, rate=10.0, topics=raw_topics)
+        ),
+        daemon=True,
+    )
+    player.start()
+    answer = wait_future(future, 60.0)
+    player.join(timeout=30.0)
+    assert answer.success, answer.message
+    fix = answer.fix
+    sigma = math.degrees(math.sqrt(fix.variance))
+    error = angle_error_deg(math.degrees(fix.azimuth), float(truth["azimuth_deg"]))
+    assert abs(error) < 3.0 * sigma, f"{error:.3f} deg vs sigma {sigma:.3f}"
+    assert fix.latitude == pytest.approx(math.radians(truth["latitude_deg"]), abs=1e-6)
+    assert "NavSatFix" in answer.message
+    orchestrator.destroy_node()
+    client_node.destroy_node()
