@@ -9,6 +9,7 @@ from pathlib import Path
 from types import FrameType
 
 from nfs_ros.nodes.system import (
+    ALL_NODES,
     DEFAULT_NAMESPACE,
     NorthFinderSystem,
     SystemOptions,
@@ -29,13 +30,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
+    parser.add_argument(
+        "--nodes",
+        default=",".join(ALL_NODES),
+        help="comma-separated nodes to run in this process (default: all)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     files = default_params_files(args.sim) + list(args.params)
     context = init_context(args.domain_id)
     system = NorthFinderSystem(
-        SystemOptions(sim=args.sim, params_files=files, namespace=args.namespace),
+        SystemOptions(
+            sim=args.sim,
+            params_files=files,
+            namespace=args.namespace,
+            nodes=tuple(name.strip() for name in args.nodes.split(",") if name.strip()),
+        ),
         context=context,
     )
     stop = threading.Event()

@@ -295,9 +295,14 @@ class Orchestrator(Node):
             self._intake_executor.spin()
 
     def destroy_node(self) -> None:
-        """Stop the intake thread, then destroy both nodes."""
+        """Stop the intake thread, close a fix's bag still open (shutdown mid-fix), destroy."""
         self._intake_executor.shutdown(timeout_sec=2.0)
         self._intake_thread.join(timeout=2.0)
+        with self._lock:
+            run, self._run = self._run, None
+        if run is not None and run.recorder is not None:
+            self.get_logger().warning(f"shut down mid-fix: closing {run.recorder.path}")
+            self._close_recorder(run.recorder, run)
         self._intake.destroy_node()
         super().destroy_node()
 
@@ -862,6 +867,7 @@ class Orchestrator(Node):
         for name, stats in self._streams.items():
             silent = stats.silent_for(now)
             values.append(KeyValue(key=f"{name} rate (Hz)", value=f"{stats.rate_hz:.1f}"))
+            values.append(KeyValue(key=f"{name} messages", value=str(stats.count)))
             values.append(
                 KeyValue(
                     key=f"{name} silent (s)",

@@ -32,6 +32,7 @@ from nfs_ros.nodes.turntable import Turntable
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 CONFIG_DIR = PACKAGE_ROOT / "config"
 DRIVER_NODES = ("gyro_driver", "inclinometer_driver", "turntable")
+ALL_NODES = (*DRIVER_NODES, "orchestrator")
 DEFAULT_NAMESPACE = "nfs"
 
 
@@ -69,6 +70,7 @@ class SystemOptions:
         namespace: of every node (topics are relative, so it prefixes them all).
         overrides: per node name, parameters that win over the files (tests, demo).
         sim_navsat: with ``sim``, publish the simulated site's latitude on ``fix`` at 1 Hz.
+        nodes: which of ALL_NODES to run here (others may run in other processes).
     """
 
     sim: bool = False
@@ -76,6 +78,7 @@ class SystemOptions:
     namespace: str = DEFAULT_NAMESPACE
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     sim_navsat: bool = True
+    nodes: tuple[str, ...] = ALL_NODES
 
 
 class NorthFinderSystem:
@@ -106,23 +109,35 @@ class NorthFinderSystem:
             for name, port in self.rig.ports().items():
                 params.setdefault(name, {})["port"] = port
         self.params = params
+        unknown = set(options.nodes) - set(ALL_NODES)
+        if unknown:
+            raise ConfigError(f"unknown node(s) {sorted(unknown)}; known: {', '.join(ALL_NODES)}")
         kwargs: dict[str, Any] = {"namespace": options.namespace, "context": context}
-        self.gyro = GyroDriver(parameter_overrides=as_overrides(params["gyro_driver"]), **kwargs)
-        self.inclinometer = InclinometerDriver(
-            parameter_overrides=as_overrides(params["inclinometer_driver"]), **kwargs
+        classes = {
+            "gyro_driver": GyroDriver,
+            "inclinometer_driver": InclinometerDriver,
+            "turntable": Turntable,
+        }
+        self.drivers: list[SerialDriverNode] = [
+            classes[name](parameter_overrides=as_overrides(params[name]), **kwargs)
+            for name in DRIVER_NODES
+            if name in options.nodes
+        ]
+        self.orchestrator: Orchestrator | None = (
+            Orchestrator(parameter_overrides=as_overrides(params["orchestrator"]), **kwargs)
+            if "orchestrator" in options.nodes
+            else None
         )
-        self.turntable = Turntable(
-            parameter_overrides=as_overrides(params["turntable"]), **kwargs
-        )
-        self.orchestrator = Orchestrator(
-            parameter_overrides=as_overrides(params["orchestrator"]), **kwargs
-        )
-        self.drivers: list[SerialDriverNode] = [self.gyro, self.inclinometer, self.turntable]
 
     @property
     def nodes(self) -> list[Node]:
         extra = [self._navsat_node] if self._navsat_node is not None else []
-        return [*self.drivers, self.orchestrator, *extra]
+        main = [self.orchestrator] if self.orchestrator is not None else []
+        return [*self.drivers, *main, *extra]
+
+    def driver(self, name: str) -> SerialDriverNode:
+        """The driver node of that name (raises KeyError when it does not run here)."""
+        return {node.get_name(): node for node in self.drivers}[name]
 
     def start(self) -> None:
         """Start the rig, configure and activate the drivers, spin in a background thread.
@@ -141,9 +156,7 @@ class NorthFinderSystem:
         self._thread.start()
         failed = [node.get_name() for node in self.drivers if not node.start()]
         if failed:
-            raise DeviceError(
-                f"{', '.join(failed)} failed to start (see the log for the reason)"
-            )
+            raise DeviceError(f"{', '.join(failed)} failed to start (see the log for the reason)")
 
     def _spin(self) -> None:
         assert self._executor is not None
@@ -188,7 +201,9 @@ class NorthFinderSystem:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        self.orchestrator.destroy_node()
+        if self.orchestrator is not None:
+            self.orchestrator.destroy_node()
+            self.orchestrator = None
         if self._navsat_node is not None:
             self._navsat_node.destroy_node()
         self._navsat_node = None
@@ -208,7 +223,8 @@ class NorthFinderSystem:
         """The simulated γ0 plus the orchestrator's boresight: what the fix should say."""
         if self.rig is None:
             return math.nan
-        boresight = float(self.orchestrator.config.boresight_offset_deg)
+        config = self.orchestrator.config if self.orchestrator is not None else None
+        boresight = float(config.boresight_offset_deg) if config is not None else 0.0
         return (float(self.rig.params.azimuth_deg) + boresight) % 360.0
 
 
