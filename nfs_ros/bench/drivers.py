@@ -6,7 +6,9 @@
    subscriber (another process). The simulated device sends the frame index as the rate, so every
    received message is matched to its write time: frames sent and received, lost samples, latency
    p50/p99 from the device's write to the subscriber's callback (CLOCK_MONOTONIC is shared by the
-   processes), and the driver's CPU (utime+stime of its process tree over the window).
+   processes), and the driver's CPU (utime+stime of its process tree over the window). Lost
+   samples are told apart: bytes the simulated device could not write into the full pty
+   (device side: the driver did not drain it) against frames sent but never received.
 """
 
 from __future__ import annotations
@@ -86,8 +88,9 @@ def _run_subscriber(out: str) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu
+
+    from nfs_ros.nodes.qos import STREAM_QOS
 
     rclpy.init()
     node = Node("bench_subscriber", namespace="/bench")
@@ -99,10 +102,8 @@ def _run_subscriber(out: str) -> int:
         rec.append(mono())
         idx.append(msg.angular_velocity.x)
 
-    qos = QoSProfile(
-        depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST
-    )
-    node.create_subscription(Imu, "gyro/rate", cb, qos)
+    # the orchestrator's QoS: reliable, deep history (a best-effort reader loses samples)
+    node.create_subscription(Imu, "gyro/rate", cb, STREAM_QOS)
     print("ready", flush=True)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -161,11 +162,16 @@ def end_to_end(duration: float, rate: int) -> dict[str, Any]:
             time.sleep(5.0)  # discovery and the configuration commands
             t_start = time.monotonic()
             first_index = gyro.frames_sent
+            port = gyro.port
+            dropped0, blocked0 = port.dropped_bytes, port.blocked_writes
+            port.max_block_s = 0.0  # before the window: the pty filled while nobody read it
             cpu0 = _tree_cpu_seconds(driver.pid)
             time.sleep(duration)
             cpu1 = _tree_cpu_seconds(driver.pid)
             t_end = time.monotonic()
             last_index = gyro.frames_sent
+            dropped, blocked = port.dropped_bytes - dropped0, port.blocked_writes - blocked0
+            max_block = port.max_block_s
             time.sleep(1.0)  # let the last frames through
         finally:
             sub.send_signal(signal.SIGINT)
@@ -190,12 +196,16 @@ def end_to_end(duration: float, rate: int) -> dict[str, Any]:
         "frames_sent": int(sent),
         "frames_received": int(got.size),
         "lost_samples": int(sent - got.size),
+        "lost_device_side_approx": int(-(-dropped // kvh.FRAME_LEN)),
         "duplicates": int(window.sum() - got.size),
         "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else float("nan"),
         "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else float("nan"),
         "latency_max_ms": float(lat.max() * 1e3) if lat.size else float("nan"),
         "driver_cpu_percent": 100.0 * (cpu1 - cpu0) / (t_end - t_start),
-        "device_dropped_bytes": gyro.port.dropped_bytes,
+        "device_dropped_bytes": dropped,
+        "device_blocked_writes": blocked,
+        "device_max_block_ms": max_block * 1e3,
+        "load_average_1min": os.getloadavg()[0],
     }
 
 
@@ -228,6 +238,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  frames sent      {e['frames_sent']:>12,}")
         print(f"  frames received  {e['frames_received']:>12,}")
         print(f"  lost samples     {e['lost_samples']:>12,}   (target 0)")
+        print(f"    in the full pty{e['lost_device_side_approx']:>12,}   (about; rest: DDS side)")
         print(f"  latency p50      {e['latency_p50_ms']:>12.3f} ms")
         print(f"  latency p99      {e['latency_p99_ms']:>12.3f} ms")
         print(f"  latency max      {e['latency_max_ms']:>12.3f} ms")
@@ -237,6 +248,11 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"  pty bytes dropped{e['device_dropped_bytes']:>12,}   (device side, driver too slow)"
         )
+        print(
+            f"  pty full writes  {e['device_blocked_writes']:>12,}   "
+            f"(longest wait {e['device_max_block_ms']:.1f} ms; dropped after 10 ms)"
+        )
+        print(f"  load average     {e['load_average_1min']:>12.2f}   (1 min, 2 cores)")
     print("targets: " + ", ".join(f"{k}: {'met' if v else 'MISSED'}" for k, v in targets.items()))
     return 0
 

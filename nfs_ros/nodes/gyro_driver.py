@@ -4,14 +4,16 @@ Configure opens the port and (with ``configure_device``) sends the ``=config``/`
 ``=rotunits``/``=dr`` commands; activate starts publishing; cleanup closes the port. A reader
 thread decodes the stream; the two invalid frames after each configuration command and any frame
 with the axis's status bit clear are counted and not published. Sequence gaps are counted as lost
-samples. Each sample is stamped with its arrival time, back-dated within a chunk by the frame
-period (never before the previous stamp), so a burst keeps its spacing.
+samples. Each sample is stamped with its arrival time (taken by the transport's reader thread),
+back-dated within a chunk by the frame period (never before the previous stamp), so a burst keeps
+its spacing. One Imu object is refilled for every sample (no allocation per frame).
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -21,7 +23,7 @@ from sensor_msgs.msg import Imu
 
 from nfs_ros.core.units import deg_per_sqrt_h_to_rad_per_sqrt_s
 from nfs_ros.errors import ConfigError, ProtocolError
-from nfs_ros.nodes.convert import imu_from_rate
+from nfs_ros.nodes.convert import RateMessage
 from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
 from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.protocols import kvh
@@ -88,6 +90,7 @@ class GyroDriver(SerialDriverNode):
         self._decoder = kvh.KvhDecoder()
         self._lock = threading.Lock()
         self._pub: Any = None
+        self._msg: RateMessage | None = None
         self.samples = 0
         self.invalid_frames = 0
         self._last_stamp = 0
@@ -130,11 +133,14 @@ class GyroDriver(SerialDriverNode):
 
     def create_endpoints(self) -> None:
         self._pub = self.create_publisher(Imu, "gyro/rate", STREAM_QOS)
+        if self.config is not None:
+            self._msg = RateMessage(self.config.rate_variance, self.config.frame_id)
 
     def destroy_endpoints(self) -> None:
         if self._pub is not None:
             self.destroy_publisher(self._pub)
             self._pub = None
+        self._msg = None
 
     def configure_device(self, transport: SerialTransport) -> None:
         with self._lock:
@@ -147,25 +153,31 @@ class GyroDriver(SerialDriverNode):
         cfg = self.config
         if cfg is None:
             return
-        now_ns = self.get_clock().now().nanoseconds
         with self._lock:
             frames = self._decoder.feed(data)
         if not frames:
             return
+        # the arrival time on the node's clock
+        now_ns = self.get_clock().now().nanoseconds - int((time.monotonic() - t_monotonic) * 1e9)
         period_ns = round(1e9 / cfg.output.data_rate_hz)
         n = len(frames)
         published = 0
-        for i, frame in enumerate(frames):
-            rate = cfg.output.rate(frame)
-            if math.isnan(rate):
-                self.invalid_frames += 1
-                continue
-            if self.active and self._pub is not None:
-                # back-date within the chunk, but never before the previous sample
-                stamp = max(now_ns - (n - 1 - i) * period_ns, self._last_stamp + 1)
-                self._last_stamp = stamp
-                self._pub.publish(imu_from_rate(rate, cfg.rate_variance, stamp, cfg.frame_id))
-                published += 1
+        pub, rate_of = self._pub, cfg.output.rate
+        msg = self._msg if self.active and pub is not None else None
+        try:
+            for i, frame in enumerate(frames):
+                rate = rate_of(frame)
+                if not math.isfinite(rate):
+                    self.invalid_frames += 1
+                    continue
+                if msg is not None:
+                    # back-date within the chunk, but never before the previous sample
+                    stamp = max(now_ns - (n - 1 - i) * period_ns, self._last_stamp + 1)
+                    self._last_stamp = stamp
+                    pub.publish(msg.fill(rate, stamp))
+                    published += 1
+        except self.PUBLISH_ERRORS as exc:
+            self.publish_failed(exc)
         self.samples += published
         if self.diagnostics is not None and published:
             self.diagnostics.tick(published)

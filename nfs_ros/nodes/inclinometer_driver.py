@@ -130,11 +130,14 @@ class InclinometerDriver(SerialDriverNode):
                 self.get_logger().warning(f"dropped report: {exc}", throttle_duration_sec=5.0)
                 continue
             if self.active and self._pub is not None:
-                self._pub.publish(
-                    imu_from_tilt(
-                        roll, pitch, cfg.tilt_variance, cfg.tilt_variance, now_ns, cfg.frame_id
-                    )
+                tilt = imu_from_tilt(
+                    roll, pitch, cfg.tilt_variance, cfg.tilt_variance, now_ns, cfg.frame_id
                 )
+                try:
+                    self._pub.publish(tilt)
+                except self.PUBLISH_ERRORS as exc:
+                    self.publish_failed(exc)
+                    break
                 published += 1
         self.samples += published
         if self.diagnostics is not None and published:

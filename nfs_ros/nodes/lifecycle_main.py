@@ -8,6 +8,7 @@ cleanup and shutdown. Subclasses add their parameters, protocol and topics. ``ru
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -15,7 +16,9 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
@@ -161,6 +164,14 @@ class SerialDriverNode(LifecycleNode):
         """s without samples while active that is an error."""
         return 1.0
 
+    #: what a publish raises once the context or the publisher is gone (SIGINT, destroy)
+    PUBLISH_ERRORS = (_rclpy.RCLError, InvalidHandle)
+
+    def publish_failed(self, exc: Exception) -> None:
+        """A publish from the dispatcher thread raised: fine during shutdown, else re-raise."""
+        if self.context.ok() and self.active:
+            raise exc
+
     # ---- transport callbacks ----
 
     def _on_link(self, state: LinkState, reason: str) -> None:
@@ -280,6 +291,9 @@ def run_node(node_cls: Callable[[], SerialDriverNode], args: Sequence[str] | Non
         if bool(node.param("autostart")) and not node.start():
             node.get_logger().error("start-up failed; staying unconfigured (see the reason above)")
             code = 1
+        # A full collection walks every object of rclpy, numpy, ... (27 ms measured in the gyro
+        # driver), stopping the serial reader; objects alive after start-up are never garbage.
+        gc.freeze()
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -183,8 +183,6 @@ class SimKvhGyro(_PtyDevice):
         self._invalid_left = kvh.INVALID_FRAMES_AFTER_CONFIG
 
     def _rates(self, n: int) -> list[float]:
-        if self._rate_source is not None:
-            return [self._rate_source(self.frames_sent + i) for i in range(n)]
         theta, alpha, extra = self.world.gyro_inputs()
         samples = self._gyro.run([theta] * n, alpha)
         return [float(s) + extra for s in samples]
@@ -213,10 +211,14 @@ class SimKvhGyro(_PtyDevice):
                 continue
             due = min(due, 200)
             out = bytearray()
-            for _ in range(due):
-                if not pending:
-                    pending = self._rates(_GYRO_BLOCK if period <= 0.01 else 1)
-                rate = pending.pop(0)
+            for k in range(due):
+                if self._rate_source is not None:
+                    # frame index = its position in the stream (frames_sent counts whole bursts)
+                    rate = self._rate_source(self.frames_sent + k)
+                else:
+                    if not pending:
+                        pending = self._rates(_GYRO_BLOCK if period <= 0.01 else 1)
+                    rate = pending.pop(0)
                 status = 0x00 if self._invalid_left > 0 else 0x04
                 self._invalid_left = max(0, self._invalid_left - 1)
                 value = self._output.field_value(rate)

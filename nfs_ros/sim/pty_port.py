@@ -33,6 +33,8 @@ class PtyPort:
         self._master = -1
         self._slave = -1
         self.dropped_bytes = 0
+        self.blocked_writes = 0
+        self.max_block_s = 0.0
         self.restore()
 
     @property
@@ -81,10 +83,13 @@ class PtyPort:
         """Write ``data``; False when the port is vanished.
 
         Like a UART nobody drains, a full pty buffer does not stop the device: after waiting up to
-        ``max_block`` s the rest is dropped and counted in ``dropped_bytes``.
+        ``max_block`` s the rest is dropped and counted in ``dropped_bytes``. Every write that
+        found the buffer full counts in ``blocked_writes``, its wait in ``max_block_s``.
         """
         view = memoryview(data)
-        deadline = time.monotonic() + max_block
+        t0 = time.monotonic()
+        deadline = t0 + max_block
+        blocked = False
         while view:
             with self._lock:
                 fd = self._master
@@ -100,11 +105,18 @@ class PtyPort:
                     raise
             view = view[n:]
             if view:
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                if not blocked:
+                    blocked = True
+                    self.blocked_writes += 1
+                self.max_block_s = max(self.max_block_s, now - t0)
+                left = deadline - now
                 if left <= 0:
                     self.dropped_bytes += len(view)
                     return True
                 select.select([], [fd], [], left)
+        if blocked:
+            self.max_block_s = max(self.max_block_s, time.monotonic() - t0)
         return True
 
     def read(self, timeout: float) -> bytes:

@@ -1,9 +1,12 @@
 """The one serial transport: pyserial's ``serial_for_url`` with a reader thread and reconnection.
 
 Works with device paths (``/dev/ttyUSB0``, a pty slave, a symlink to either) and pyserial URLs
-(``socket://host:port``, ``loop://``). The reader thread hands every chunk to a callback with its
-arrival time; when the device vanishes (read error, EOF on a closed pty) it closes the port and
-reopens it with exponential backoff, telling the owner through a state callback. No rclpy here.
+(``socket://host:port``, ``loop://``). Two threads: the reader only reads (large reads, a time
+stamp, a queue put) so the kernel's small tty buffer (a pty holds about 4 kB, 0.1 s of a 1 kHz
+gyro) is drained even while the owner is busy; the dispatcher hands the queued chunks, joined
+into one when several are waiting, to the data callback with the arrival time of the newest.
+When the device vanishes (read error, EOF on a closed pty) the reader closes the port and reopens
+it with exponential backoff, telling the owner through a state callback. No rclpy here.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import enum
 import math
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -74,7 +78,9 @@ class TransportStats:
     Attributes:
         bytes_read: total bytes received.
         bytes_written: total bytes sent.
-        chunks: callbacks made.
+        chunks: reads that returned data.
+        dispatches: data callbacks made (queued chunks are joined).
+        max_queued: most chunks that waited for the dispatcher at once.
         opens: successful opens (the first one included).
         reconnects: successful reopens after the port vanished.
         disconnects: times the port vanished or failed while open.
@@ -86,6 +92,8 @@ class TransportStats:
     bytes_read: int = 0
     bytes_written: int = 0
     chunks: int = 0
+    dispatches: int = 0
+    max_queued: int = 0
     opens: int = 0
     reconnects: int = 0
     disconnects: int = 0
@@ -112,7 +120,8 @@ class SerialTransport:
 
         Args:
             config: port settings.
-            on_data: called from the reader thread with (chunk, monotonic arrival time).
+            on_data: called from the dispatcher thread with (bytes, monotonic arrival time of
+                the newest of them).
             on_state: called on every state change with (state, reason).
             on_connect: called after each successful reopen (e.g. to re-send configuration).
         """
@@ -124,6 +133,8 @@ class SerialTransport:
         self._lock = threading.Lock()  # guards _serial for write/close against the reader
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._dispatcher: threading.Thread | None = None
+        self._queue: queue.SimpleQueue[tuple[bytes, float] | None] = queue.SimpleQueue()
         self._stats = TransportStats()
         self._state = LinkState.CLOSED
 
@@ -176,21 +187,30 @@ class SerialTransport:
         self._set_state(LinkState.CONNECTED, f"opened {self._config.port}")
 
     def start(self) -> None:
-        """Start the reader thread (the port must be open, or it will be reopened)."""
+        """Start the reader and dispatcher threads (the port must be open, or it is reopened)."""
         if self._thread is not None:
             return
         self._stop.clear()
+        self._queue = queue.SimpleQueue()
+        self._dispatcher = threading.Thread(
+            target=self._dispatch, name=f"serial-dispatch:{self._config.port}", daemon=True
+        )
+        self._dispatcher.start()
         self._thread = threading.Thread(
             target=self._run, name=f"serial-reader:{self._config.port}", daemon=True
         )
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop the reader thread; the port stays open."""
+        """Stop the threads (chunks already read are still delivered); the port stays open."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0 + self._config.reconnect_max)
             self._thread = None
+        if self._dispatcher is not None:
+            self._queue.put(None)
+            self._dispatcher.join(timeout=5.0)
+            self._dispatcher = None
 
     def close(self) -> None:
         """Stop the reader and close the port."""
@@ -226,9 +246,32 @@ class SerialTransport:
                 raise TransportError(f"write to {self._config.port} failed: {exc}") from exc
             self._stats.bytes_written += len(data)
 
-    # ---- reader thread ----
+    # ---- reader and dispatcher threads ----
+
+    def _dispatch(self) -> None:
+        get, limit = self._queue.get, self._config.chunk_size
+        while True:
+            item = get()
+            if item is None:
+                return
+            data, t = item
+            queued = 1
+            while len(data) < limit and not self._queue.empty():
+                more = self._queue.get_nowait()
+                if more is None:
+                    self._deliver(data, t, queued)
+                    return
+                data, t, queued = data + more[0], more[1], queued + 1
+            self._deliver(data, t, queued)
+
+    def _deliver(self, data: bytes, t: float, queued: int) -> None:
+        with self._lock:
+            self._stats.dispatches += 1
+            self._stats.max_queued = max(self._stats.max_queued, queued)
+        self._on_data(data, t)
 
     def _run(self) -> None:
+        put = self._queue.put
         backoff = self._config.reconnect_min
         while not self._stop.is_set():
             port = self._serial
@@ -258,7 +301,7 @@ class SerialTransport:
                     self._stats.bytes_read += len(data)
                     self._stats.chunks += 1
                     self._stats.last_data = now
-                self._on_data(data, now)
+                put((data, now))
 
     def _lost(self, reason: str) -> None:
         with self._lock:
