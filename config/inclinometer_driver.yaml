@@ -11,3 +11,4 @@ inclinometer_driver:
     noise_deg: 0.002            # 1σ noise of one reading, degrees: sets the roll/pitch variances
     reconnect_max: 2.0          # s, longest wait between attempts to reopen a vanished port
     read_timeout: 0.05          # s, longest blocking read
+    batch_interval: 0.0         # s, least time between reads (0: read as soon as bytes come)

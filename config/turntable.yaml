@@ -21,3 +21,4 @@ turntable:
     use_checksum: true          # append and require Zaber checksums (comm.checksum 1)
     reconnect_max: 2.0          # s, longest wait between attempts to reopen a vanished port
     read_timeout: 0.05          # s, longest blocking read
+    batch_interval: 0.0         # s, least time between reads (0: replies read at once)

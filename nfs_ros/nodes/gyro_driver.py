@@ -60,6 +60,8 @@ class GyroDriver(SerialDriverNode):
             default_baud=921600,
             default_protocol="kvh_dsp1760",
             default_frame_id="nfs_gyro",
+            # 5 frames per read at 1 kHz: about half the CPU of one read per frame
+            default_batch_interval=0.005,
             parameter_overrides=parameter_overrides,
             **kwargs,
         )

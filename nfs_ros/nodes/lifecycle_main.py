@@ -40,6 +40,7 @@ class SerialDriverNode(LifecycleNode):
         default_baud: int,
         default_protocol: str,
         default_frame_id: str,
+        default_batch_interval: float = 0.0,
         parameter_overrides: Sequence[Parameter] | None = None,
         **kwargs: Any,
     ) -> None:
@@ -68,6 +69,12 @@ class SerialDriverNode(LifecycleNode):
             float_range=(0.01, 60.0),
         )
         self.declare("read_timeout", 0.05, "s, longest blocking read", float_range=(0.001, 5.0))
+        self.declare(
+            "batch_interval",
+            default_batch_interval,
+            "s, least time between reads: fewer, larger chunks (less CPU, that much latency)",
+            float_range=(0.0, 0.05),
+        )
         self.transport: SerialTransport | None = None
         self.diagnostics: DeviceDiagnostics | None = None
         self.active = False
@@ -131,6 +138,7 @@ class SerialDriverNode(LifecycleNode):
             port=port,
             baud=int(self.param("baud")),
             read_timeout=float(self.param("read_timeout")),
+            batch_interval=float(self.param("batch_interval")),
             reconnect_min=min(0.05, reconnect_max),
             reconnect_max=reconnect_max,
         )

@@ -49,6 +49,9 @@ class SerialConfig:
         reconnect_min: s, first wait before reopening a vanished port.
         reconnect_max: s, the backoff doubles up to this.
         chunk_size: most bytes handed over per callback.
+        batch_interval: s, least time between two reads. A fast stream then arrives in fewer,
+            larger chunks (fewer thread wake-ups, like a USB adapter's latency timer); keep it
+            well below the time the kernel's buffer lasts (a pty holds about 4 kB).
     """
 
     port: str
@@ -57,6 +60,7 @@ class SerialConfig:
     reconnect_min: float = 0.1
     reconnect_max: float = 5.0
     chunk_size: int = 65536
+    batch_interval: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.port:
@@ -67,6 +71,8 @@ class SerialConfig:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise TransportError(f"{name} {value} must be finite and > 0")
+        if not 0.0 <= self.batch_interval <= 0.05:
+            raise TransportError(f"batch_interval {self.batch_interval} must be in [0, 0.05] s")
         if self.reconnect_max < self.reconnect_min:
             raise TransportError("reconnect_max must be >= reconnect_min")
 
@@ -271,7 +277,8 @@ class SerialTransport:
         self._on_data(data, t)
 
     def _run(self) -> None:
-        put = self._queue.put
+        put, sleep = self._queue.put, time.sleep
+        batch, chunk_size = self._config.batch_interval, self._config.chunk_size
         backoff = self._config.reconnect_min
         while not self._stop.is_set():
             port = self._serial
@@ -284,11 +291,13 @@ class SerialTransport:
                     backoff = min(2.0 * backoff, self._config.reconnect_max)
                 continue
             try:
-                data = port.read(1)
-                if data:
-                    waiting = port.in_waiting
-                    if waiting:
-                        data += port.read(min(waiting, self._config.chunk_size))
+                waiting = port.in_waiting
+                if waiting:
+                    data = port.read(min(waiting, chunk_size))
+                else:
+                    data = port.read(1)  # blocks up to read_timeout
+                    if data and (waiting := port.in_waiting):
+                        data += port.read(min(waiting, chunk_size))
             except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
                 # TypeError/AttributeError: pyserial's fd was closed under it by close().
                 if self._stop.is_set():
@@ -302,6 +311,8 @@ class SerialTransport:
                     self._stats.chunks += 1
                     self._stats.last_data = now
                 put((data, now))
+                if batch:
+                    sleep(batch)
 
     def _lost(self, reason: str) -> None:
         with self._lock:

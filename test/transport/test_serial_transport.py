@@ -40,6 +40,9 @@ def test_config_refuses_nonsense() -> None:
         SerialConfig(port="")
     with pytest.raises(TransportError):
         SerialConfig(port="loop://", read_timeout=float("nan"))
+    for bad in (-0.001, 0.051, float("nan")):
+        with pytest.raises(TransportError, match="batch_interval"):
+            SerialConfig(port="loop://", batch_interval=bad)
 
 
 def test_open_failure_is_a_transport_error_with_the_reason(tmp_path: Path) -> None:
@@ -101,3 +104,34 @@ def test_pty_stream_survives_vanish_and_reconnects(tmp_path: Path) -> None:
     finally:
         t.close()
         port.close()
+
+
+@pytest.mark.parametrize("batch_interval", [0.0, 0.005])
+def test_reader_drains_the_pty_while_the_consumer_is_blocked(
+    tmp_path: Path, batch_interval: float
+) -> None:
+    """A consumer stuck far longer than the pty buffer lasts loses nothing: the reader keeps
+    reading into the queue, the device never finds the pty full for long, and the queued chunks
+    are delivered in order, joined."""
+    port = PtyPort(str(tmp_path / "dev"))
+    gate = threading.Event()
+    sink = Sink()
+
+    def on_data(chunk: bytes, t: float) -> None:
+        gate.wait(30.0)
+        sink.on_data(chunk, t)
+
+    cfg = SerialConfig(port=port.path, batch_interval=batch_interval)
+    payload = bytes(i % 251 for i in range(200_000))  # ~50 pty buffers
+    with SerialTransport(cfg, on_data) as t:
+        t.start()
+        for i in range(0, len(payload), 1000):
+            assert port.write(payload[i : i + 1000], max_block=5.0)
+        assert port.dropped_bytes == 0
+        gate.set()
+        assert sink.wait_for(lambda: len(sink.data) >= len(payload), timeout=10.0)
+        stats = t.stats()
+    port.close()
+    assert bytes(sink.data) == payload
+    assert stats.bytes_read == len(payload)
+    assert stats.max_queued > 1 and stats.dispatches < stats.chunks
