@@ -25,7 +25,6 @@ from nfs_ros.core.units import deg_per_sqrt_h_to_rad_per_sqrt_s
 from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import RateMessage
 from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
-from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.protocols import kvh
 from nfs_ros.transport.serial_port import SerialTransport
 
@@ -46,6 +45,8 @@ class GyroDriver(SerialDriverNode):
     """The gyro driver node."""
 
     device_name = "KVH DSP-1760 FOG"
+    stream_type = Imu
+    stream_topic = "gyro/rate"
 
     def __init__(
         self,
@@ -91,9 +92,7 @@ class GyroDriver(SerialDriverNode):
         self.config: GyroDriverConfig | None = None
         self._decoder = kvh.KvhDecoder()
         self._lock = threading.Lock()
-        self._pub: Any = None
         self._msg: RateMessage | None = None
-        self.samples = 0
         self.invalid_frames = 0
         self._last_stamp = 0
 
@@ -134,14 +133,12 @@ class GyroDriver(SerialDriverNode):
         return max(0.5, 5.0 / self.expected_rate_hz()) if self.config else 1.0
 
     def create_endpoints(self) -> None:
-        self._pub = self.create_publisher(Imu, "gyro/rate", STREAM_QOS)
+        super().create_endpoints()
         if self.config is not None:
             self._msg = RateMessage(self.config.rate_variance, self.config.frame_id)
 
     def destroy_endpoints(self) -> None:
-        if self._pub is not None:
-            self.destroy_publisher(self._pub)
-            self._pub = None
+        super().destroy_endpoints()
         self._msg = None
 
     def configure_device(self, transport: SerialTransport) -> None:
@@ -180,9 +177,7 @@ class GyroDriver(SerialDriverNode):
                     published += 1
         except self.PUBLISH_ERRORS as exc:
             self.publish_failed(exc)
-        self.samples += published
-        if self.diagnostics is not None and published:
-            self.diagnostics.tick(published)
+        self.count_published(published)
 
     def diagnostic_values(self) -> dict[str, object]:
         d = self._decoder

@@ -18,7 +18,6 @@ from sensor_msgs.msg import Imu
 from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import imu_from_tilt
 from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
-from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.protocols import jewell
 from nfs_ros.transport.serial_port import SerialTransport
 
@@ -40,6 +39,8 @@ class InclinometerDriver(SerialDriverNode):
     """The inclinometer driver node."""
 
     device_name = "Jewell DMH inclinometer"
+    stream_type = Imu
+    stream_topic = "inclinometer/tilt"
 
     def __init__(
         self,
@@ -70,8 +71,6 @@ class InclinometerDriver(SerialDriverNode):
         self.config: InclinometerDriverConfig | None = None
         self._decoder = jewell.JewellDecoder()
         self._lock = threading.Lock()
-        self._pub: Any = None
-        self.samples = 0
         self.bad_reports = 0
 
     def read_config(self) -> None:
@@ -93,14 +92,6 @@ class InclinometerDriver(SerialDriverNode):
 
     def silence_timeout(self) -> float:
         return max(1.0, 5.0 / self.expected_rate_hz()) if self.config else 2.0
-
-    def create_endpoints(self) -> None:
-        self._pub = self.create_publisher(Imu, "inclinometer/tilt", STREAM_QOS)
-
-    def destroy_endpoints(self) -> None:
-        if self._pub is not None:
-            self.destroy_publisher(self._pub)
-            self._pub = None
 
     def configure_device(self, transport: SerialTransport) -> None:
         if self.config is not None:
@@ -139,9 +130,7 @@ class InclinometerDriver(SerialDriverNode):
                     self.publish_failed(exc)
                     break
                 published += 1
-        self.samples += published
-        if self.diagnostics is not None and published:
-            self.diagnostics.tick(published)
+        self.count_published(published)
 
     def diagnostic_values(self) -> dict[str, object]:
         d = self._decoder

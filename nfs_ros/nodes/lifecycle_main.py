@@ -24,6 +24,7 @@ from rclpy.parameter import Parameter
 
 from nfs_ros.errors import ConfigError, NfsError, TransportError
 from nfs_ros.nodes.diagnostics import ERROR, OK, DeviceDiagnostics
+from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.transport.serial_port import LinkState, SerialConfig, SerialTransport
 
 
@@ -32,6 +33,9 @@ class SerialDriverNode(LifecycleNode):
 
     #: human-readable device name for diagnostics
     device_name = "device"
+    #: message type and topic of the node's sample stream (published with STREAM_QOS)
+    stream_type: Any = None
+    stream_topic = ""
 
     def __init__(
         self,
@@ -78,6 +82,8 @@ class SerialDriverNode(LifecycleNode):
         self.transport: SerialTransport | None = None
         self.diagnostics: DeviceDiagnostics | None = None
         self.active = False
+        self._pub: Any = None  # the stream publisher, between configure and cleanup
+        self.samples = 0  # samples published
 
     # ---- parameters ----
 
@@ -159,10 +165,22 @@ class SerialDriverNode(LifecycleNode):
         """Send set-up commands after (re)opening the port (raise TransportError on failure)."""
 
     def create_endpoints(self) -> None:
-        """Create publishers, services, timers (on configure)."""
+        """Create publishers, services, timers (on configure); here the stream publisher."""
+        if self.stream_topic:
+            self._pub = self.create_publisher(self.stream_type, self.stream_topic, STREAM_QOS)
 
     def destroy_endpoints(self) -> None:
         """Undo create_endpoints (on cleanup)."""
+        if self._pub is not None:
+            self.destroy_publisher(self._pub)
+            self._pub = None
+
+    def count_published(self, n: int) -> None:
+        """Count ``n`` samples just published (the diagnostics' rate)."""
+        if n:
+            self.samples += n
+            if self.diagnostics is not None:
+                self.diagnostics.tick(n)
 
     def diagnostic_values(self) -> dict[str, object]:
         """Counters for /diagnostics."""

@@ -30,7 +30,6 @@ from nfs_ros.errors import ConfigError, DeviceError, ProtocolError, TransportErr
 from nfs_ros.nodes.convert import joint_state
 from nfs_ros.nodes.diagnostics import ERROR, OK, WARN
 from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
-from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.protocols import zaber
 from nfs_ros.transport.serial_port import SerialTransport
 
@@ -83,6 +82,8 @@ class Turntable(SerialDriverNode):
     """The turntable node."""
 
     device_name = "Zaber rotary stage"
+    stream_type = JointState
+    stream_topic = "turntable/joint_states"
 
     def __init__(
         self,
@@ -143,7 +144,6 @@ class Turntable(SerialDriverNode):
         self._state: TableState | None = None
         self._poll_thread: threading.Thread | None = None
         self._poll_stop = threading.Event()
-        self._pub: Any = None
         self._srv: Any = None
         self._group = MutuallyExclusiveCallbackGroup()
         self.polls = 0
@@ -190,7 +190,7 @@ class Turntable(SerialDriverNode):
         return 1.0
 
     def create_endpoints(self) -> None:
-        self._pub = self.create_publisher(JointState, "turntable/joint_states", STREAM_QOS)
+        super().create_endpoints()
         self._srv = self.create_service(
             Rotate, "turntable/rotate", self._rotate, callback_group=self._group
         )
@@ -203,9 +203,7 @@ class Turntable(SerialDriverNode):
         if self._srv is not None:
             self.destroy_service(self._srv)
             self._srv = None
-        if self._pub is not None:
-            self.destroy_publisher(self._pub)
-            self._pub = None
+        super().destroy_endpoints()
 
     def configure_device(self, transport: SerialTransport) -> None:
         # first contact: the controller must answer, else configure fails with the reason
