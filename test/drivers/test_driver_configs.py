@@ -10,10 +10,10 @@ import yaml
 
 pytest.importorskip("nfs_interfaces")
 
-from nfs_ros.nodes.gyro_driver import GyroDriver  # noqa: E402
-from nfs_ros.nodes.inclinometer_driver import InclinometerDriver  # noqa: E402
-from nfs_ros.nodes.turntable import Turntable  # noqa: E402
-from nfs_ros.sim.world import SimParams  # noqa: E402
+from nfs_ros.nodes.gyro_driver import GyroDriver
+from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
+from nfs_ros.nodes.turntable import Turntable
+from nfs_ros.sim.world import SimParams
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 

@@ -83,9 +83,13 @@ def test_turntable_moves_at_finite_rate_and_stalls_on_request(rig: SimRig) -> No
     with serial.serial_for_url(rig.turntable.path, timeout=0.02) as port:
         dec = zaber.ReplyDecoder(require_checksum=True)
         target = cpr // 36  # 10 degrees
+        t0 = time.monotonic()
         first = _ask(port, dec, f"move abs {target}")
         assert first.flag == "OK" and first.busy
-        assert abs(int(_ask(port, dec, "get pos").data)) < target  # not there instantly
+        pos = abs(int(_ask(port, dec, "get pos").data))
+        # not there instantly: never ahead of the rate limit, however late this reply came
+        max_rate = math.radians(rig.world.params.turntable__max_rate_deg_per_s)
+        assert pos <= max_rate * (time.monotonic() - t0) / (2 * math.pi) * cpr + 1
         deadline = time.monotonic() + 5
         while _ask(port, dec, "").busy and time.monotonic() < deadline:
             time.sleep(0.02)
