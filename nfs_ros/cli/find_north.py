@@ -81,8 +81,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _spin_until(node: Any, future: Any, timeout: float) -> Any:
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
 
-    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+    # the node's own context: rclpy's global executor belongs to the default one
+    executor = SingleThreadedExecutor(context=node.context)
+    rclpy.spin_until_future_complete(node, future, executor=executor, timeout_sec=timeout)
     if not future.done():
         raise NfsError(f"no answer within {timeout:.0f} s")
     return future.result()

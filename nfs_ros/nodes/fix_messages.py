@@ -34,6 +34,7 @@ class VehicleFix:
     tilt_variance: float  # rad², of roll and pitch
     stamp: float  # s, end of the last dwell
     duration: float  # s, first move to fix
+    dwell_times: tuple[float, ...] = ()  # s, of each dwell used (same order as fix.positions)
 
 
 def to_vehicle(
@@ -45,6 +46,7 @@ def to_vehicle(
     tilt_variance: float,
     stamp: float,
     duration: float,
+    dwell_times: tuple[float, ...] = (),
 ) -> VehicleFix:
     """Apply the boresight (CONTRACT.md section 1: azimuth = γ0 + boresight_offset)."""
     azimuth = float(wrap_2pi(fix.azimuth + boresight_offset))
@@ -63,6 +65,7 @@ def to_vehicle(
         tilt_variance=tilt_variance,
         stamp=stamp,
         duration=duration,
+        dwell_times=dwell_times,
     )
 
 
@@ -110,6 +113,7 @@ def north_fix_message(vehicle: VehicleFix, frame_id: str) -> NorthFix:
     msg.gyro_bias = fix.gyro_bias
     msg.duration = vehicle.duration
     msg.positions = [float(a) for a in fix.positions]
+    msg.dwell_times = [float(t) for t in vehicle.dwell_times]
     msg.measuring_time = fix.measuring_time
     msg.reliable = fix.reliable
     msg.warning = fix.warning

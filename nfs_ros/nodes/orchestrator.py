@@ -8,7 +8,6 @@ a 20 Hz tick, never blocking a thread. One run at a time; a second request is re
 
 from __future__ import annotations
 
-import contextlib
 import math
 import threading
 import time
@@ -18,6 +17,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -36,7 +36,6 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import (
     ExternalShutdownException,
     MultiThreadedExecutor,
-    SingleThreadedExecutor,
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,13 +43,14 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState, NavSatFix
 
+from nfs_ros.bag.cdr import decode_imu
 from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig, ParamSpec
 from nfs_ros.core.estimators import solve, solve_positions
 from nfs_ros.core.guards import DisturbanceMonitor
 from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
 from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.core.types import SCHEMES, Dwell, Fix
-from nfs_ros.errors import ConfigError, EstimationError, FixAbortedError, NfsError
+from nfs_ros.errors import BagError, ConfigError, EstimationError, FixAbortedError, NfsError
 from nfs_ros.nodes.fix_messages import (
     VehicleFix,
     heading_imu_message,
@@ -58,6 +58,7 @@ from nfs_ros.nodes.fix_messages import (
     north_fix_message,
     to_vehicle,
 )
+from nfs_ros.nodes.intake import IntakeStream, StreamIntake
 from nfs_ros.nodes.qos import LATCHED_QOS, STREAM_QOS
 
 TICK_PERIOD = 0.05  # s, how often the sequence looks at its state
@@ -96,9 +97,9 @@ class StreamStats:
     rate_hz: float = 0.0
     decode_errors: int = 0
 
-    def arrived(self, now: float) -> None:
-        self.count += 1
-        self.window_count += 1
+    def arrived(self, now: float, count: int = 1) -> None:
+        self.count += count
+        self.window_count += count
         self.last_arrival = now
 
     def roll_window(self, now: float) -> None:
@@ -161,12 +162,22 @@ class FixRun:
         start = self.monitored_dwell_start
         return start is not None and t >= start
 
-    def on_rate(self, t: float, rate: float, sample_variance: float) -> None:
-        self.segmenter.feed_rate(t, rate)
-        if self.in_monitored_dwell(t) and self.failure is None:
-            disturbance = self.monitor.add_rate(t, rate, sample_variance)
+    def on_rates(self, t: np.ndarray, rate: np.ndarray, sample_variance: np.ndarray) -> None:
+        self.segmenter.feed_rates(t, rate)
+        start = self.monitored_dwell_start
+        if start is None or self.failure is not None:
+            return
+        first = int(np.searchsorted(t, start, side="left"))
+        for ti, ri, vi in zip(
+            t[first:].tolist(),
+            rate[first:].tolist(),
+            sample_variance[first:].tolist(),
+            strict=True,
+        ):
+            disturbance = self.monitor.add_rate(ti, ri, vi)
             if disturbance is not None:
                 self.failure = disturbance.reason
+                return
 
     def on_tilt(self, t: float, roll: float, pitch: float) -> None:
         self.segmenter.feed_tilt(t, roll, pitch)
@@ -226,22 +237,26 @@ class Orchestrator(Node):
             enable_rosout=False,
         )
         intake = self._intake
-        self._gyro_sub = intake.create_subscription(
-            Imu, "gyro/rate", self._on_gyro, STREAM_QOS, raw=True
-        )
+        noop = _taken_by_intake
+        self._gyro_sub = intake.create_subscription(Imu, "gyro/rate", noop, STREAM_QOS, raw=True)
         self._tilt_sub = intake.create_subscription(
-            Imu, "inclinometer/tilt", self._on_tilt, STREAM_QOS, raw=True
+            Imu, "inclinometer/tilt", noop, STREAM_QOS, raw=True
         )
         self._joint_sub = intake.create_subscription(
-            JointState, "turntable/joint_states", self._on_joint, STREAM_QOS, raw=True
+            JointState, "turntable/joint_states", noop, STREAM_QOS, raw=True
         )
-        intake.create_subscription(NavSatFix, "fix", self._on_navsat, 10)
-        self._intake_executor = SingleThreadedExecutor(context=self.context)
-        self._intake_executor.add_node(intake)
-        self._intake_thread = threading.Thread(
-            target=self._spin_intake, name=f"{node_name}-intake", daemon=True
+        self._navsat_sub = intake.create_subscription(NavSatFix, "fix", noop, 10, raw=True)
+        self._stream_intake = StreamIntake(
+            intake,
+            [
+                IntakeStream(self._gyro_sub, self._on_gyro),
+                IntakeStream(self._tilt_sub, one_by_one(self._on_tilt)),
+                IntakeStream(self._joint_sub, one_by_one(self._on_joint)),
+                IntakeStream(self._navsat_sub, one_by_one(self._on_navsat)),
+            ],
+            name=f"{node_name}-intake",
         )
-        self._intake_thread.start()
+        self._stream_intake.start()
         control_group = ReentrantCallbackGroup()
 
         self._heading_pub = self.create_publisher(NorthFix, "heading", LATCHED_QOS)
@@ -290,14 +305,9 @@ class Orchestrator(Node):
 
     # -- intake thread ---------------------------------------------------------------------------
 
-    def _spin_intake(self) -> None:
-        with contextlib.suppress(ExternalShutdownException):
-            self._intake_executor.spin()
-
     def destroy_node(self) -> None:
         """Stop the intake thread, close a fix's bag still open (shutdown mid-fix), destroy."""
-        self._intake_executor.shutdown(timeout_sec=2.0)
-        self._intake_thread.join(timeout=2.0)
+        self._stream_intake.stop()
         with self._lock:
             run, self._run = self._run, None
         if run is not None and run.recorder is not None:
@@ -308,19 +318,28 @@ class Orchestrator(Node):
 
     # -- data callbacks (short: decode, record, feed) --------------------------------------------
 
-    def _on_gyro(self, data: bytes) -> None:
+    def _on_gyro(self, batch: list[bytes]) -> None:
+        """A batch of raw gyro/rate messages: decode the three fields the solver needs."""
         now = time.monotonic()
-        msg = deserialize_message(data, Imu)
-        stats = self._streams["gyro"]
-        stats.arrived(now)
-        t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        topic = self._gyro_sub.topic_name
+        ends = np.cumsum([len(data) for data in batch], dtype=np.int64)
+        starts = np.concatenate((np.zeros(1, dtype=np.int64), ends[:-1]))
+        try:
+            fields = decode_imu(b"".join(batch), starts, ends, topic)
+        except BagError as exc:
+            self._streams["gyro"].decode_errors += len(batch)
+            self.get_logger().error(f"{topic}: undecodable batch: {exc}")
+            return
+        self._streams["gyro"].arrived(now, len(batch))
+        log_ns = time.time_ns()
         with self._lock:
             run = self._run
             if run is None:
                 return
-            run.record(self._gyro_sub.topic_name, data, t, time.time_ns())
+            for data, t in zip(batch, fields.stamp.tolist(), strict=True):
+                run.record(topic, data, t, log_ns)
             try:
-                run.on_rate(t, msg.angular_velocity.x, msg.angular_velocity_covariance[0])
+                run.on_rates(fields.stamp, fields.angular_velocity_x, fields.angular_velocity_cov0)
             except EstimationError as exc:
                 run.failure = run.failure or str(exc)
 
@@ -360,13 +379,14 @@ class Orchestrator(Node):
             except EstimationError as exc:
                 run.failure = run.failure or str(exc)
 
-    def _on_navsat(self, msg: NavSatFix) -> None:
+    def _on_navsat(self, data: bytes) -> None:
+        msg = deserialize_message(data, NavSatFix)
         if msg.status.status >= 0 and math.isfinite(msg.latitude) and abs(msg.latitude) <= 90.0:
             self._navsat_latitude = math.radians(msg.latitude)
         with self._lock:
             run = self._run
             if run is not None and run.recorder is not None:
-                run.recorder.write_message(self._resolved("fix"), msg, time.time_ns())
+                run.recorder.write(self._navsat_sub.topic_name, data, time.time_ns())
 
     def _resolved(self, name: str) -> str:
         return self.resolve_topic_name(name)
@@ -603,6 +623,7 @@ class Orchestrator(Node):
             tilt_variance=tilt_dwell.tilt_variance + config.error_model().tilt_sigma ** 2,
             stamp=dwells[-1].t_end,
             duration=duration,
+            dwell_times=tuple(d.duration for d in dwells),
         )
 
     async def _observe(self, run: FixRun, cancelled: Callable[[], bool]) -> tuple[Fix, VehicleFix]:
@@ -904,7 +925,8 @@ class Orchestrator(Node):
             topic = subscription.topic_name
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
             recorder.add_topic(topic, msgtype, qos=offered or [STREAM_QOS])
-        recorder.add_topic(self._resolved("fix"), "sensor_msgs/msg/NavSatFix", qos=[STREAM_QOS])
+        navsat_topic = self._navsat_sub.topic_name
+        recorder.add_topic(navsat_topic, "sensor_msgs/msg/NavSatFix", qos=[STREAM_QOS])
         recorder.add_topic(
             self._resolved("heading"), "nfs_interfaces/msg/NorthFix", qos=[LATCHED_QOS]
         )
@@ -915,6 +937,20 @@ class Orchestrator(Node):
             recorder.close()
         except NfsError as exc:
             self.get_logger().error(f"closing bag {recorder.path}: {exc}")
+
+
+def _taken_by_intake(_msg: object) -> None:
+    """Never called: no executor spins the intake node; StreamIntake takes its messages."""
+
+
+def one_by_one(handler: Callable[[bytes], None]) -> Callable[[list[bytes]], None]:
+    """A batch handler for a low-rate stream whose messages are handled one at a time."""
+
+    def handle(batch: list[bytes]) -> None:
+        for data in batch:
+            handler(data)
+
+    return handle
 
 
 def roll_pitch(msg: Imu) -> tuple[float, float]:
@@ -938,3 +974,7 @@ def main(args: list[str] | None = None) -> None:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,282 @@
+"""`./nfs bench system`: 1 kHz ingestion, replay throughput, and the overhead of a fix.
+
+- ingestion: the simulated rig and the real drivers in one process (`./nfs bringup --sim
+  --nodes ...`), the orchestrator alone in another, a long four-position fix at 1000 Hz with
+  recording on. Dropped samples are counted in the fix's own bag (every sample the orchestrator
+  received is recorded): expected = span x rate, against the count, per dwell; the drivers'
+  sequence-gap counter adds what the device -> driver link lost. CPU and peak RSS are the
+  orchestrator process's own.
+- replay: `nfs_ros.bench.system_replay.bench_replay` (replay vs a plain rosbags loop).
+- overhead: each scheme in the simulated system: (duration - planned dwell) / planned dwell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nfs_ros.core.schemes import plan
+from nfs_ros.core.types import SCHEMES
+
+TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 3.0, "overhead": 0.15}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    parser.add_argument("--ingest-duration", type=float, default=600.0, help="s of 1 kHz fix")
+    parser.add_argument("--replay-duration", type=float, default=600.0, help="s of bag")
+    parser.add_argument("--overhead-dwell", type=float, default=30.0, help="s per position")
+    parser.add_argument("--schemes", default=",".join(SCHEMES), help="schemes for overhead")
+    parser.add_argument("--parts", default="ingestion,replay,overhead", help="which parts to run")
+
+
+def run(args: argparse.Namespace) -> int:
+    parts = {p.strip() for p in args.parts.split(",")}
+    rows: list[dict[str, Any]] = []
+    if "ingestion" in parts:
+        rows.append(bench_ingestion(args.ingest_duration))
+        _emit(rows[-1], args.json)
+    if "replay" in parts:
+        from nfs_ros.bench.system_replay import bench_replay
+
+        replay = bench_replay(duration_s=args.replay_duration, rate_hz=1000.0)
+        row = {"part": "replay", **replay, "target_ratio": TARGETS["replay_ratio"]}
+        rows.append(row)
+        _emit(row, args.json)
+    if "overhead" in parts:
+        schemes = [s.strip() for s in args.schemes.split(",") if s.strip()]
+        for row in bench_overhead(schemes, args.overhead_dwell):
+            rows.append(row)
+            _emit(row, args.json)
+    return 0
+
+
+def _emit(row: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(row), flush=True)
+        return
+    print(f"== {row['part']}")
+    for key, value in row.items():
+        if key != "part":
+            shown = f"{value:.4g}" if isinstance(value, float) else value
+            print(f"  {key:<32} {shown}")
+    sys.stdout.flush()
+
+
+# -- ingestion ---------------------------------------------------------------------------------
+
+
+def _python() -> list[str]:
+    return [sys.executable]
+
+
+def bench_ingestion(duration: float, rate_hz: int = 1000) -> dict[str, Any]:
+    """A fix of ``duration`` s of dwell at ``rate_hz``, orchestrator in its own process."""
+    import domain_coordinator
+    import psutil
+
+    dwell = duration / 4.0
+    with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ)
+        devices = subprocess.Popen(
+            [
+                *_python(), "-m", "nfs_ros.cli.main", "bringup", "--sim", "--domain-id",
+                str(domain), "--nodes", "gyro_driver,inclinometer_driver,turntable",
+            ],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        orchestrator = subprocess.Popen(
+            [
+                *_python(), "-m", "nfs_ros.nodes.orchestrator", "--ros-args",
+                "-r", "__ns:=/nfs", "-p", f"bag_dir:={tmp}", "-p", "settle_time:=2.0",
+                "-p", "scheme:=four_position", "-p", f"gyro.expected_rate_hz:={rate_hz}.0",
+            ],
+            env=dict(env, ROS_DOMAIN_ID=str(domain)),
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            answer, cpu, wall, peak_rss, start_rss, driver = _ingest_fix(
+                int(domain), dwell, psutil.Process(orchestrator.pid)
+            )
+        finally:
+            for process in (orchestrator, devices):
+                process.send_signal(2)  # SIGINT: a clean shutdown
+            for process in (orchestrator, devices):
+                try:
+                    process.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+        if not answer.success:
+            return {"part": "ingestion", "error": answer.message}
+        bag = answer.message.rsplit("; bag ", 1)[1]
+        counted = _count_drops(Path(bag), answer.fix, rate_hz)
+    return {
+        "part": "ingestion",
+        "rate_hz": rate_hz,
+        "dwell_total_s": float(sum(answer.fix.dwell_times) or answer.fix.measuring_time),
+        **counted,
+        "driver_lost_samples": int(driver.get("lost_samples", "-1")),
+        "driver_crc_errors": int(driver.get("crc_errors", "-1")),
+        "target_dropped": TARGETS["dropped"],
+        "orchestrator_cpu_percent": 100.0 * cpu / wall,
+        "target_cpu_percent": TARGETS["orchestrator_cpu_percent"],
+        "orchestrator_peak_rss_mb": peak_rss / 1e6,
+        "orchestrator_rss_at_start_mb": start_rss / 1e6,
+        "fix_azimuth_deg": math.degrees(answer.fix.azimuth),
+        "fix_sigma_deg": math.degrees(math.sqrt(answer.fix.variance)),
+        "load_average_1min": os.getloadavg()[0],
+    }
+
+
+def _ingest_fix(
+    domain: int, dwell: float, process: Any
+) -> tuple[Any, float, float, int, int, dict[str, str]]:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nfs_interfaces.srv import FindNorth
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from nfs_ros.nodes.system import init_context
+
+    context = init_context(domain)
+    node = Node("bench_client", namespace="nfs", context=context)
+
+    try:
+        client = node.create_client(FindNorth, "find_north")
+        if not client.wait_for_service(timeout_sec=30.0):
+            raise RuntimeError("orchestrator did not come up")
+        driver: dict[str, str] = {}
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                if status.name.startswith("gyro_driver"):
+                    driver.update({kv.key: kv.value for kv in status.values})
+
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
+        time.sleep(3.0)  # every stream flowing before the fix
+        start_rss = process.memory_info().rss
+        cpu0 = sum(process.cpu_times()[:2])
+        t0 = time.monotonic()
+        future = client.call_async(FindNorth.Request(dwell_time=dwell))
+        executor = SingleThreadedExecutor(context=context)
+        rclpy.spin_until_future_complete(
+            node, future, executor=executor, timeout_sec=dwell * 4 + 300
+        )
+        wall = time.monotonic() - t0
+        cpu = sum(process.cpu_times()[:2]) - cpu0
+        peak = _peak_rss(process.pid)
+        answer = future.result()
+        if answer is None:
+            raise RuntimeError("no answer from find_north")
+        rclpy.spin_once(node, executor=executor, timeout_sec=1.5)  # one more diagnostics round
+        return answer, cpu, wall, peak, start_rss, driver
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def _peak_rss(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    return 0
+
+
+def _count_drops(bag: Path, fix: Any, rate_hz: int) -> dict[str, Any]:
+    """Samples missing in the recorded gyro stream, judged from the stamps' spacing."""
+    from nfs_ros.bag.reader import read_bag
+
+    contents = read_bag(bag)
+    gyro = next(v for k, v in contents.imu.items() if k.endswith("gyro/rate"))
+    stamps = np.sort(gyro.stamp)
+    span = float(stamps[-1] - stamps[0])
+    # The driver stamps arrival times (bursty), so gaps between stamps do not mean loss; the
+    # simulated device's clock is exact, so the count over the span does.
+    expected = round(span * rate_hz) + 1
+    steps = np.diff(stamps)
+    return {
+        "samples_recorded": int(stamps.size),
+        "samples_expected": expected,
+        "dropped": max(0, expected - int(stamps.size)),
+        "largest_stamp_gap_ms": float(steps.max() * 1e3) if steps.size else 0.0,
+    }
+
+
+# -- overhead ----------------------------------------------------------------------------------
+
+
+def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
+    """Each scheme once in the simulated system; overhead against the planned dwell time."""
+    import domain_coordinator
+    from nfs_interfaces.srv import FindNorth
+    from rclpy.node import Node
+
+    from nfs_ros.nodes.system import NorthFinderSystem, SystemOptions, init_context
+
+    rows = []
+    with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
+        context = init_context(int(domain))
+        system = NorthFinderSystem(
+            SystemOptions(sim=True, overrides={"orchestrator": {"bag_dir": tmp}}),
+            context=context,
+        )
+        try:
+            system.start()
+            node = Node("bench_overhead", namespace="nfs", context=context)
+            assert system._executor is not None
+            system._executor.add_node(node)
+            client = node.create_client(FindNorth, "find_north")
+            if not client.wait_for_service(timeout_sec=10.0):
+                raise RuntimeError("orchestrator did not come up")
+            time.sleep(2.0)
+            config = system.orchestrator.config if system.orchestrator else None
+            assert config is not None
+            for scheme in schemes:
+                future = client.call_async(FindNorth.Request(scheme=scheme, dwell_time=dwell))
+                while not future.done():
+                    time.sleep(0.1)
+                answer = future.result()
+                planned = _planned_dwell(scheme, dwell, config)
+                row: dict[str, Any] = {"part": "overhead", "scheme": scheme}
+                if answer is None or not answer.success:
+                    row["error"] = answer.message if answer is not None else "no answer"
+                else:
+                    fix = answer.fix
+                    row.update(
+                        planned_dwell_s=planned,
+                        measured_dwell_s=fix.measuring_time,
+                        duration_s=fix.duration,
+                        overhead=(fix.duration - planned) / planned,
+                        target_overhead=TARGETS["overhead"],
+                        settle_time_s=config.settle_time,
+                        positions=len(fix.positions),
+                    )
+                rows.append(row)
+        finally:
+            system.stop()
+            context.try_shutdown()
+    return rows
+
+
+def _planned_dwell(scheme: str, dwell: float, config: Any) -> float:
+    positions = plan(
+        scheme,
+        dwell,
+        resolve_quadrant=config.resolve_quadrant,
+        positions=config.multi_position_count,
+    )
+    total = sum(p.dwell for p in positions)
+    if scheme == "adaptive":
+        total += 2 * dwell  # the fine stage: two positions of dwell_time each
+    return total
