@@ -207,6 +207,15 @@ class DwellSegmenter:
             return 0.0
         return (segment.last_sample - segment.first_sample) * count / (count - 1)
 
+    def snapshot_open_dwell(self) -> Dwell | None:
+        """The open segment's dwell as it stands (None when too short); it stays open."""
+        if not self._segments or self._segments[-1].closed:
+            return None
+        accumulator = self._segments[-1].accumulator
+        if accumulator.count < 2:
+            return None
+        return accumulator.finish(*self._floors)
+
     @property
     def open_dwell_start(self) -> float | None:
         """Stamp from which the open segment's samples count (t_s + settle), None when none."""

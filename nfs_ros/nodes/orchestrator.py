@@ -408,6 +408,20 @@ class Orchestrator(Node):
         if not math.isfinite(dwell_time) or dwell_time < 0.0:
             raise ConfigError(f"dwell_time must be a finite number >= 0 s, got {dwell_time}")
         dwell = dwell_time or config.dwell_time
+        shortest = min(
+            p.dwell
+            for p in plan(
+                scheme,
+                dwell,
+                resolve_quadrant=config.resolve_quadrant,
+                positions=config.multi_position_count,
+            )
+        )
+        if shortest < config.min_dwell:
+            raise ConfigError(
+                f"{scheme} with dwell_time {dwell:g} s has a {shortest:g} s position, below "
+                f"min_dwell {config.min_dwell:g} s: give a longer dwell_time"
+            )
         if use_latitude:
             if not math.isfinite(latitude) or abs(latitude) > math.pi / 2:
                 raise ConfigError(f"latitude must be finite and within +-pi/2 rad, got {latitude}")
@@ -576,25 +590,23 @@ class Orchestrator(Node):
             positions=config.multi_position_count,
         )
         fine_pending = request.scheme == "adaptive"
-        planned_total = sum(p.dwell for p in positions) * (5.0 if fine_pending else 1.0)
+        # adaptive: the fine stage (two positions of dwell_time) is planned after the coarse one
+        planned_total = sum(p.dwell for p in positions) + (2 * request.dwell_time * fine_pending)
         done_time = 0.0
         first_move = time.monotonic()
         index = 0
         while index < len(positions):
             position = positions[index]
+            last = index == len(positions) - 1 and not fine_pending
             await self._dwell_at(
-                run, position, index, len(positions), done_time, planned_total, feedback, cancelled
-            )
+                run, position, index, len(positions), done_time, planned_total, feedback,
+                cancelled, last=last,
+            )  # fmt: skip
             done_time += position.dwell
             index += 1
             if index == len(positions) and fine_pending:
                 fine_pending = False
-                coarse = await self._wait_dwells(run, index, final=False)
-                coarse_fix = solve(
-                    "four_position", coarse, latitude=request.latitude, errors=config.error_model()
-                )
-                positions = positions + plan_adaptive_fine(coarse_fix, request.dwell_time)
-                planned_total = sum(p.dwell for p in positions)
+                positions = positions + self._plan_fine_stage(run, index)
         self._set_state(
             NorthFinderStatus.STATE_SOLVING, progress=1.0, index=index, count=len(positions)
         )
@@ -610,6 +622,28 @@ class Orchestrator(Node):
         )
         fix = solve(request.scheme, dwells, latitude=request.latitude, errors=config.error_model())
         return fix, self._vehicle(run, fix, dwells, time.monotonic() - first_move)
+
+    def _plan_fine_stage(self, run: FixRun, coarse_count: int) -> list[PlannedPosition]:
+        """Adaptive: where the fine positions go, from the coarse dwells so far.
+
+        The last coarse dwell is still open (the move to the first fine position will end it):
+        its statistics so far decide the plan. The final fix uses the completed dwells, so a
+        replay of the bag gets the same fix without knowing this snapshot.
+        """
+        request = run.request
+        with self._lock:
+            coarse = run.segmenter.dwells
+            snapshot = run.segmenter.snapshot_open_dwell()
+        if snapshot is not None:
+            coarse.append(snapshot)
+        if len(coarse) < coarse_count:
+            raise FixAbortedError(
+                f"adaptive: {len(coarse)} coarse dwells found, expected {coarse_count}"
+            )
+        coarse_fix = solve(
+            "four_position", coarse, latitude=request.latitude, errors=run.config.error_model()
+        )
+        return plan_adaptive_fine(coarse_fix, request.dwell_time)
 
     def _vehicle(self, run: FixRun, fix: Fix, dwells: list[Dwell], duration: float) -> VehicleFix:
         """The fix for the vehicle axis; roll and pitch from the dwell nearest θ = 0."""
@@ -683,6 +717,8 @@ class Orchestrator(Node):
         planned_total: float,
         feedback: Callable[[str, int, int, float], None] | None,
         cancelled: Callable[[], bool],
+        *,
+        last: bool,
     ) -> None:
         config = run.config
 
@@ -714,7 +750,7 @@ class Orchestrator(Node):
             if run.monitored_dwell_start is not None and measured >= position.dwell:
                 break
             await self._tick()
-        if index == count - 1:
+        if last:
             # The last dwell ends here: nothing stamped later is recorded, so the bag's last
             # stationary segment ends where the live one does (nfs_ros/core/segmenter.py).
             with self._lock:

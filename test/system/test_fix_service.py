@@ -47,10 +47,9 @@ def test_service_fix_is_correct_published_recorded_and_replays_exactly(harness: 
 
 
 def test_action_gives_feedback_and_a_fix(harness: Harness) -> None:
+    from conftest import wait_future
     from nfs_interfaces.action import FindNorth
     from rclpy.action import ActionClient
-
-    from conftest import wait_future
 
     client = ActionClient(harness.client, FindNorth, "find_north")
     assert client.wait_for_server(timeout_sec=10.0)
@@ -72,15 +71,14 @@ def test_action_gives_feedback_and_a_fix(harness: Harness) -> None:
     phases = {f.phase for f in feedback}
     assert {"rotating", "measuring"} <= phases
     progress = [f.progress for f in feedback]
-    assert progress == sorted(progress) and 0.0 <= progress[0] and progress[-1] <= 1.0
+    assert progress == sorted(progress) and progress[0] >= 0.0 and progress[-1] <= 1.0
     assert max(f.position_count for f in feedback) == 3
 
 
 def test_cancel_stops_returns_home_publishes_nothing(harness: Harness) -> None:
+    from conftest import wait_future
     from nfs_interfaces.action import FindNorth
     from rclpy.action import ActionClient
-
-    from conftest import wait_future
 
     client = ActionClient(harness.client, FindNorth, "find_north")
     assert client.wait_for_server(timeout_sec=10.0)
@@ -121,3 +119,30 @@ def test_no_latitude_no_fix(harness: Harness) -> None:
     answer = harness.call_find_north()
     assert not answer.success
     assert "no latitude" in answer.message
+
+
+def test_adaptive_fix_replays_exactly(harness: Harness) -> None:
+    """The fine positions are planned from a snapshot of the open coarse dwell; the bag still
+    replays to the same fix because the final solve uses only completed dwells."""
+    from nfs_ros.bag.replay import replay
+
+    answer = harness.call_find_north(scheme="adaptive", dwell_time=4.0, timeout=90.0)
+    assert answer.success, answer.message
+    fix = answer.fix
+    assert len(fix.positions) == 6
+    # the fine stage puts the axis east and west: θ = γ0 - 90 deg and γ0 + 90 deg
+    fine = [math.degrees(a) for a in fix.positions[4:]]
+    east = (harness.truth_deg - 90.0) % 360.0
+    assert abs(angle_error_deg(fine[0], east)) < 20.0
+    error = angle_error_deg(math.degrees(fix.azimuth), harness.truth_deg)
+    assert abs(error) < 4.0 * math.degrees(math.sqrt(fix.variance))
+    bag = answer.message.rsplit("; bag ", 1)[1]
+    again = replay(bag, params=harness.system.orchestrator.config)
+    assert again.azimuth == pytest.approx(fix.azimuth, abs=1e-9)
+    assert again.fix.variance == pytest.approx(fix.variance, rel=1e-9)
+
+
+def test_plan_shorter_than_min_dwell_is_refused(harness: Harness) -> None:
+    answer = harness.call_find_north(scheme="adaptive", dwell_time=2.0)
+    assert not answer.success
+    assert "below min_dwell" in answer.message
