@@ -35,8 +35,8 @@ from nfs_ros.bag.typestore import (
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve, solve_positions
 from nfs_ros.core.segmenter import DwellSegmenter
-from nfs_ros.core.types import BUDGET_KEYS, Dwell, Fix
-from nfs_ros.core.units import azimuth_to_yaw_enu, wrap_2pi
+from nfs_ros.core.types import BUDGET_KEYS, Dwell, Fix, vehicle_azimuths
+from nfs_ros.core.units import azimuth_to_yaw_enu
 from nfs_ros.errors import BagError, ConfigError, EstimationError
 
 ReplayParams = OrchestratorConfig  # the orchestrator's parameters; one set of defaults
@@ -176,18 +176,6 @@ def _latitude(
     )
 
 
-def make_segmenter(params: OrchestratorConfig) -> DwellSegmenter:
-    """The DwellSegmenter the orchestrator builds from these parameters."""
-    errors = params.error_model()
-    return DwellSegmenter(
-        settle_time=params.settle_time,
-        tolerance=math.radians(params.stationary_tolerance_deg),
-        min_dwell=params.min_dwell,
-        arw_floor=errors.arw,
-        bias_instability_floor=errors.bias_instability,
-    )
-
-
 def find_dwells(
     contents: BagContents, params: OrchestratorConfig
 ) -> tuple[DwellSegmenter, dict[str, str]]:
@@ -213,7 +201,7 @@ def find_dwells(
     _finite("angular_velocity.x", gyro_topic, gyro.angular_velocity_x)
     _finite("stamp", joint_topic, joints.stamp)
     _finite("position", joint_topic, joints.position)
-    segmenter = make_segmenter(params)
+    segmenter = DwellSegmenter.for_config(params)
     # Joint states with the tilt samples they cover, then the gyro in bulk: segments stay open
     # for samples until the gyro stream passes them (the segmenter's rule), so nothing is lost.
     tilt_t: list[float] = []
@@ -294,13 +282,7 @@ def replay(
     else:
         fix = solve_positions(dwells, latitude=latitude, errors=errors)
         scheme_source = "inferred from the positions"
-    boresight = math.radians(params.boresight_offset_deg)
-    azimuth = float(wrap_2pi(fix.azimuth + boresight))
-    alternative = (
-        float(wrap_2pi(fix.azimuth_alternative + boresight))
-        if fix.ambiguous and math.isfinite(fix.azimuth_alternative)
-        else math.nan
-    )
+    azimuth, alternative = vehicle_azimuths(fix, math.radians(params.boresight_offset_deg))
     return ReplayResult(
         fix=fix,
         azimuth=azimuth,

@@ -252,9 +252,9 @@ def _navsat(ts: Any, ns: int, latitude_deg: float) -> bytes:
 
 def live_fix(spec: SyntheticFix, streams: Streams, params: OrchestratorConfig) -> Fix:
     """The fix the orchestrator would compute: every message fed one by one in log order."""
-    from nfs_ros.bag.replay import make_segmenter
+    from nfs_ros.core.segmenter import DwellSegmenter
 
-    seg = make_segmenter(params)
+    seg = DwellSegmenter.for_config(params)
     events: list[tuple[int, int, float, float]] = []
     events += [(int(n), 1, r, 0.0) for n, r in zip(streams.gyro_ns, streams.rate, strict=True)]
     events += [(int(n), 0, a, 0.0) for n, a in zip(streams.joint_ns, streams.angle, strict=True)]

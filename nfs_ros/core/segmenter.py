@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from nfs_ros.core.accumulator import DwellAccumulator
+from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.types import Dwell
 from nfs_ros.errors import EstimationError
 
@@ -96,6 +97,18 @@ class DwellSegmenter:
         self._dwells: list[Dwell] = []
         self._skipped: list[str] = []
         self._closed = False
+
+    @classmethod
+    def for_config(cls, config: OrchestratorConfig) -> DwellSegmenter:
+        """The segmenter of the orchestrator's parameters: live and replay build it here."""
+        errors = config.error_model()
+        return cls(
+            settle_time=config.settle_time,
+            tolerance=math.radians(config.stationary_tolerance_deg),
+            min_dwell=config.min_dwell,
+            arw_floor=errors.arw,
+            bias_instability_floor=errors.bias_instability,
+        )
 
     # -- input ------------------------------------------------------------------------------
 

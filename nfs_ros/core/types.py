@@ -144,3 +144,20 @@ class Fix:
     warning: str
     gyro_drift: float = 0.0  # rad/s², estimated linear drift (0 when not estimated)
     linear_variance: float = field(default=math.nan)  # first-order variance before exact step
+
+
+def vehicle_azimuths(fix: Fix, boresight_offset: float) -> tuple[float, float]:
+    """The vehicle axis's azimuth and mirror solution (CONTRACT.md §1: γ0 + boresight_offset).
+
+    Returns:
+        (azimuth in [0, 2π), the alternative when the fix is ambiguous else NaN), rad.
+    """
+    from nfs_ros.core.units import wrap_2pi
+
+    azimuth = float(wrap_2pi(fix.azimuth + boresight_offset))
+    alternative = (
+        float(wrap_2pi(fix.azimuth_alternative + boresight_offset))
+        if fix.ambiguous and math.isfinite(fix.azimuth_alternative)
+        else math.nan
+    )
+    return azimuth, alternative

@@ -14,8 +14,8 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion
 from nfs_interfaces.msg import NorthFix
 from sensor_msgs.msg import Imu
 
-from nfs_ros.core.types import Fix
-from nfs_ros.core.units import azimuth_to_yaw_enu, wrap_2pi
+from nfs_ros.core.types import Fix, vehicle_azimuths
+from nfs_ros.core.units import azimuth_to_yaw_enu
 
 #: Variance reported for what is not measured (position of the pose, a yaw-free tilt).
 UNKNOWN_VARIANCE = 1e6
@@ -49,12 +49,7 @@ def to_vehicle(
     dwell_times: tuple[float, ...] = (),
 ) -> VehicleFix:
     """Apply the boresight (CONTRACT.md section 1: azimuth = γ0 + boresight_offset)."""
-    azimuth = float(wrap_2pi(fix.azimuth + boresight_offset))
-    alternative = (
-        float(wrap_2pi(fix.azimuth_alternative + boresight_offset))
-        if fix.ambiguous and math.isfinite(fix.azimuth_alternative)
-        else math.nan
-    )
+    azimuth, alternative = vehicle_azimuths(fix, boresight_offset)
     return VehicleFix(
         fix=fix,
         azimuth=azimuth,

@@ -133,13 +133,7 @@ class FixRun:
         errors = config.error_model()
         self.config = config
         self.request = request
-        self.segmenter = DwellSegmenter(
-            settle_time=config.settle_time,
-            tolerance=math.radians(config.stationary_tolerance_deg),
-            min_dwell=config.min_dwell,
-            arw_floor=errors.arw,
-            bias_instability_floor=errors.bias_instability,
-        )
+        self.segmenter = DwellSegmenter.for_config(config)
         self.monitor = DisturbanceMonitor(
             chunk_time=config.disturbance_chunk_time,
             threshold_sigma=config.disturbance_threshold_sigma,
