@@ -10,6 +10,8 @@ from typing import Any
 import pytest
 from conftest import Harness, wait_until
 
+from nfs_ros.core.simulator import BaseTilt
+
 pytestmark = pytest.mark.system
 
 
@@ -93,3 +95,25 @@ def test_busy_request_is_refused(harness: Harness) -> None:
     assert not second.success and "busy" in second.message
     thread.join(timeout=60.0)
     assert answers and answers[0].success, answers
+
+
+@pytest.mark.orchestrator(**{"tilt.limit_deg": 0.5})
+def test_platform_tilted_beyond_the_limit_is_refused(harness: Harness) -> None:
+    harness.system.rig.world.base = BaseTilt(math.radians(0.8), 0.0)
+    answer = harness.call_find_north(dwell_time=2.0)
+    assert_failed_cleanly(harness, answer, "beyond tilt.limit_deg")
+
+
+def test_shutdown_mid_fix_closes_the_bag(harness: Harness) -> None:
+    """Ctrl-C in the bringup ends in system.stop(): the fix's bag is closed, not truncated."""
+    from nfs_ros.bag.reader import read_bag
+
+    call_in_background(harness, dwell_time=5.0)
+    wait_measuring(harness, 1)
+    harness.system.stop()
+    bags = sorted(harness.bag_dir.iterdir())
+    assert len(bags) == 1
+    contents = read_bag(bags[0])
+    assert contents.complete
+    gyro = next(v for k, v in contents.imu.items() if k.endswith("gyro/rate"))
+    assert gyro.stamp.size > 100
