@@ -89,7 +89,7 @@ def harness(ros_context: Any, tmp_path: Path, request: pytest.FixtureRequest) ->
     orchestrator = dict(ORCHESTRATOR, bag_dir=str(tmp_path / "bags"))
     if marker is not None:
         orchestrator.update(marker.kwargs)
-    overrides = {
+    overrides: dict[str, dict[str, Any]] = {
         "orchestrator": orchestrator,
         "sim": SIM,
         "gyro_driver": {"data_rate_hz": 250, "arw_deg_per_sqrt_h": 0.012},
@@ -102,6 +102,7 @@ def harness(ros_context: Any, tmp_path: Path, request: pytest.FixtureRequest) ->
     system.start()
     assert system._executor is not None
     system._executor.add_node(client)
+    assert system.orchestrator is not None
     streams = system.orchestrator._streams
     wait_until(
         lambda: all(not math.isinf(s.silent_for(time.monotonic())) for s in streams.values()),
