@@ -18,6 +18,7 @@ its chunks, with a warning.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Sequence
@@ -38,6 +39,9 @@ if TYPE_CHECKING:
 
 DEFAULT_CHUNK_BYTES = 256 * 1024
 DEFAULT_FLUSH_PERIOD = 1.0  # s
+# metadata.yaml is rewritten after a chunk at most this often: a YAML dump under the lock costs
+# milliseconds, and a killed recording is read from its chunks, not from the counts in there.
+METADATA_PERIOD = 5.0  # s
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,8 @@ class BagRecorder:
         self._connections: dict[str, Connection] = {}
         self._topics: dict[str, RecordedTopic] = {}
         self._chunk_opened = 0.0
+        self._metadata_written = -math.inf
+        self._metadata_counted = False
         self._closed = False
         self._stop = threading.Event()
         self._flusher: threading.Thread | None = None
@@ -273,7 +279,9 @@ class BagRecorder:
             storage.close_chunk()
         storage.bio.flush()
         self._chunk_opened = time.monotonic()
-        self._write_metadata()
+        stale = self._chunk_opened - self._metadata_written >= METADATA_PERIOD
+        if stale or not self._metadata_counted:  # the first chunk is described at once
+            self._write_metadata()
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.flush_period / 4.0):
@@ -291,7 +299,9 @@ class BagRecorder:
 
         writer = self._writer
         assert writer is not None
+        self._metadata_written = time.monotonic()
         count = sum(writer.counts.values())
+        self._metadata_counted = count > 0
         start = writer.min_timestamp if count else 0
         duration = max(0, writer.max_timestamp - writer.min_timestamp) if count else 0
         name = f"{self.path.name}.mcap"

@@ -21,6 +21,9 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 WAIT_TIMEOUT_NS = 100_000_000  # wake at least every 100 ms to notice a stop request
+# After a drain, let messages gather this long: one wake-up per ~10 gyro samples instead of per
+# DDS delivery. The subscriptions' deep history (STREAM_QOS, 2 s at 1 kHz) holds them meanwhile.
+GATHER_PERIOD = 0.01  # s
 MAX_BATCH = 5000  # messages taken from one subscription before the others get their turn
 
 
@@ -75,6 +78,7 @@ class StreamIntake:
                 for stream in self._streams:
                     if stream.subscription.handle.pointer in ready:
                         self._drain(stream)
+            self._stop.wait(GATHER_PERIOD)
 
     def _drain(self, stream: IntakeStream) -> None:
         handle = stream.subscription.handle

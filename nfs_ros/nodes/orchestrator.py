@@ -35,7 +35,7 @@ from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import (
     ExternalShutdownException,
-    MultiThreadedExecutor,
+    SingleThreadedExecutor,
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -995,7 +995,9 @@ def main(args: list[str] | None = None) -> None:
     """`ros2 run nfs_ros orchestrator`."""
     rclpy.init(args=args)
     node = Orchestrator()
-    executor = MultiThreadedExecutor()
+    # Every callback is short or a coroutine (the sequence awaits), so one thread serves them;
+    # the 1 kHz streams have their own intake thread.
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         executor.spin()
