@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
 """Set up nfs_ros's environment on a fresh machine: a venv, ROS 2 Jazzy, and the colcon build.
 
-Standard library only: this runs before any dependency exists. `./nfs` calls `ensure`, which does
-nothing (in a few milliseconds) while the inputs of the set-up are unchanged, and otherwise redoes it:
+Standard library only: this runs before any dependency exists. `./nfs` calls `ensure`, which
+does nothing (in a few milliseconds) while the inputs of the set-up are unchanged, and otherwise
+redoes what changed:
 
 1. a `.venv` with every dependency at the pins of tools/constraints.txt;
-2. the two workarounds of shared/notes/ros-jazzy-from-pypi.md: the wheels' CMake export files name the
-   build host's Python include and numpy paths (rewritten to this machine's), and rosidl finds its type
-   supports through AMENT_PREFIX_PATH / CMAKE_PREFIX_PATH pointed at the venv;
+2. the two workarounds of shared/notes/ros-jazzy-from-pypi.md: the wheels' CMake export files
+   name the build host's Python include and numpy paths (rewritten to this machine's), and rosidl
+   finds its type supports through AMENT_PREFIX_PATH / CMAKE_PREFIX_PATH pointed at the venv;
 3. `colcon build` of `nfs_interfaces` (msg_defs/) and `nfs_ros` (the repository root).
 
 Where `/opt/ros/jazzy/setup.bash` exists, that ROS is used instead of the wheels.
@@ -32,8 +33,10 @@ BUILD_STAMP = ROOT / "install" / ".nfs-build-stamp"
 SYSTEM_ROS = Path("/opt/ros/jazzy/setup.bash")
 # The wheels were built in a manylinux container; their CMake files point there.
 BUILD_HOST_PY_INCLUDE = "/opt/python/cp311-cp311/include/python3.11"
-BUILD_HOST_NUMPY_INCLUDE = "/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include"
-# Debian packages a bare Debian 12 may lack: venv support, headers and a compiler for rosidl's C code.
+BUILD_HOST_NUMPY_INCLUDE = (
+    "/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include"
+)
+# Debian packages a bare Debian 12 may lack: venv support, headers, a compiler for rosidl's C.
 APT_PACKAGES = ("python3-venv", "python3-dev", "build-essential", "cmake")
 
 
@@ -82,7 +85,9 @@ def run(cmd: list[str], what: str, env: dict[str, str] | None = None) -> None:
         result = subprocess.run(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
     if result.returncode != 0:
         tail = log_path.read_text(errors="replace").strip().splitlines()[-1:] or [""]
-        raise SetupError(f"{what} failed (exit {result.returncode}): {tail[0][:200]} [see {log_path}]")
+        raise SetupError(
+            f"{what} failed (exit {result.returncode}): {tail[0][:200]} [see {log_path}]"
+        )
 
 
 def missing_system_tools() -> list[str]:
@@ -127,7 +132,7 @@ def create_venv() -> None:
     constraints = ROOT / "tools" / "constraints.txt"
     pip = [str(venv_python()), "-m", "pip", "install", "--disable-pip-version-check", "-q"]
     if SYSTEM_ROS.exists():
-        # The system ROS provides rclpy and the build tools; only pure-Python packages come from pip.
+        # The system ROS provides rclpy and the build tools; pip brings only pure-Python ones.
         names = [
             line.split("#")[0].strip()
             for line in requirements.read_text().splitlines()
