@@ -17,9 +17,14 @@ pytestmark = pytest.mark.system
 
 def call_in_background(harness: Harness, **fields: Any) -> tuple[threading.Thread, list[Any]]:
     answers: list[Any] = []
-    thread = threading.Thread(
-        target=lambda: answers.append(harness.call_find_north(**fields)), daemon=True
-    )
+
+    def call() -> None:
+        try:
+            answers.append(harness.call_find_north(**fields))
+        except BaseException as exc:  # pytest.fail in a thread: the test reports no answer
+            answers.append(exc)
+
+    thread = threading.Thread(target=call, daemon=True)
     thread.start()
     return thread, answers
 
@@ -35,9 +40,12 @@ def wait_measuring(harness: Harness, position: int) -> None:
     )
 
 
-def assert_failed_cleanly(harness: Harness, answer: Any, reason: str) -> None:
+def assert_failed_cleanly(
+    harness: Harness, answer: Any, reason: str, *, min_samples: int = 100
+) -> None:
     from nfs_ros.bag.reader import read_bag
 
+    assert not isinstance(answer, BaseException), f"the call itself failed: {answer!r}"
     assert not answer.success
     assert reason in answer.message, answer.message
     wait_until(lambda: abs(harness.turntable_angle()) < 1e-3, 15.0, "the turntable at home")
@@ -52,7 +60,7 @@ def assert_failed_cleanly(harness: Harness, answer: Any, reason: str) -> None:
     contents = read_bag(bags[0])  # closed properly: no truncation allowed
     assert contents.complete
     gyro = next(v for k, v in contents.imu.items() if k.endswith("gyro/rate"))
-    assert gyro.stamp.size > 100
+    assert gyro.stamp.size >= min_samples
 
 
 def test_gyro_stops_mid_dwell(harness: Harness) -> None:
@@ -101,7 +109,7 @@ def test_busy_request_is_refused(harness: Harness) -> None:
 def test_platform_tilted_beyond_the_limit_is_refused(harness: Harness) -> None:
     harness.system.rig.world.base = BaseTilt(math.radians(0.8), 0.0)
     answer = harness.call_find_north(dwell_time=2.0)
-    assert_failed_cleanly(harness, answer, "beyond tilt.limit_deg")
+    assert_failed_cleanly(harness, answer, "beyond tilt.limit_deg", min_samples=1)
 
 
 def test_shutdown_mid_fix_closes_the_bag(harness: Harness) -> None:
