@@ -21,8 +21,8 @@
         bias_roll_deg: 0.0      # constant roll error, degrees
         bias_pitch_deg: 0.0     # constant pitch error, degrees
       turntable:
-        max_rate_deg_per_s: 30.0          # slew rate
-        acceleration_deg_per_s2: 60.0     # trapezoidal profile
+        max_rate_deg_per_s: 90.0          # slew rate (a small motorised rotary stage)
+        acceleration_deg_per_s2: 180.0    # trapezoidal profile
         index_sigma_deg: 0.005            # 1σ error of the true stop against the encoder, per move
         encoder_resolution_deg: 0.0002    # encoder quantum
         settle_time: 0.2                  # s the controller stays BUSY after arriving

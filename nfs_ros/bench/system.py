@@ -253,20 +253,39 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
                     row["error"] = answer.message if answer is not None else "no answer"
                 else:
                     fix = answer.fix
+                    moving = _motion_time(Path(answer.message.rsplit("; bag ", 1)[1]))
+                    settling = config.settle_time * len(fix.positions)
                     row.update(
                         planned_dwell_s=planned,
                         measured_dwell_s=fix.measuring_time,
                         duration_s=fix.duration,
                         overhead=(fix.duration - planned) / planned,
                         target_overhead=TARGETS["overhead"],
-                        settle_time_s=config.settle_time,
                         positions=len(fix.positions),
+                        # where the time beyond the dwells goes: turntable motion and settling
+                        # are physics and parameters; the rest is the orchestration itself
+                        motion_s=moving,
+                        settle_s=settling,
+                        orchestration_s=fix.duration - planned - moving - settling,
+                        orchestration_overhead=(fix.duration - planned - moving - settling)
+                        / planned,
                     )
                 rows.append(row)
         finally:
             system.stop()
             context.try_shutdown()
     return rows
+
+
+def _motion_time(bag: Path) -> float:
+    """Seconds the turntable spent moving, from the fix's own joint states."""
+    from nfs_ros.bag.reader import read_bag
+
+    joints = next(iter(read_bag(bag).joints.values()))
+    order = np.argsort(joints.stamp)
+    stamps, angles = joints.stamp[order], joints.position[order]
+    moving = np.abs(np.diff(angles)) > 1e-6
+    return float(np.sum(np.diff(stamps)[moving]))
 
 
 def _planned_dwell(scheme: str, dwell: float, config: Any) -> float:

@@ -58,8 +58,8 @@ class SimParams:
     inclinometer__noise_deg: float = 0.002
     inclinometer__bias_roll_deg: float = 0.0
     inclinometer__bias_pitch_deg: float = 0.0
-    turntable__max_rate_deg_per_s: float = 30.0
-    turntable__acceleration_deg_per_s2: float = 60.0
+    turntable__max_rate_deg_per_s: float = 90.0
+    turntable__acceleration_deg_per_s2: float = 180.0
     turntable__index_sigma_deg: float = 0.005
     turntable__encoder_resolution_deg: float = 0.0002
     turntable__settle_time: float = 0.2
