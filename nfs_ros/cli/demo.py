@@ -11,8 +11,9 @@ from typing import Any
 
 from nfs_ros.errors import FixAbortedError, NfsError
 
-#: A short sequence so the demo ends in about a minute (the defaults dwell 30 s a position).
-DEMO_ORCHESTRATOR = {"dwell_time": 8.0, "settle_time": 1.0, "scheme": "four_position"}
+#: A short sequence so the demo ends in under a minute (the default dwells 30 s a position).
+#: The settle time stays the default, so `./nfs replay BAG` reproduces the demo's fix exactly.
+DEMO_ORCHESTRATOR: dict[str, Any] = {"dwell_time": 8.0, "scheme": "four_position"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
