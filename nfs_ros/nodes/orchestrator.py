@@ -604,7 +604,7 @@ class Orchestrator(Node):
         self._set_state(
             NorthFinderStatus.STATE_SOLVING, progress=1.0, index=index, count=len(positions)
         )
-        dwells = await self._wait_dwells(run, len(positions), final=True)
+        dwells = await self._wait_dwells(run, len(positions))
         self.get_logger().info(
             "dwells: "
             + ", ".join(
@@ -751,16 +751,17 @@ class Orchestrator(Node):
                 run.freeze_stamp = run.segmenter.latest_joint_stamp
                 run.segmenter.close(wait_for_streams=True)
 
-    async def _wait_dwells(self, run: FixRun, expected: int, *, final: bool) -> list[Dwell]:
-        """The first ``expected`` dwells once final (their samples in flight have arrived)."""
-        deadline = time.monotonic() + FINALIZE_TIMEOUT + (0.0 if final else 60.0)
+    async def _wait_dwells(self, run: FixRun, expected: int) -> list[Dwell]:
+        """The ``expected`` dwells once final: the last one's samples still in flight arrive
+        (FINALIZE_TIMEOUT at most) before the segmenter is told to finish."""
+        deadline = time.monotonic() + FINALIZE_TIMEOUT
         while True:
             with self._lock:
                 dwells = run.segmenter.dwells
                 waiting = run.segmenter.waiting_segments
             if len(dwells) >= expected:
                 return dwells[:expected]
-            if time.monotonic() > deadline or (final and not waiting):
+            if time.monotonic() > deadline or not waiting:
                 with self._lock:
                     run.segmenter.finalize()
                     dwells = run.segmenter.dwells
@@ -769,7 +770,7 @@ class Orchestrator(Node):
                     return dwells[:expected]
                 detail = f" ({'; '.join(skipped)})" if skipped else ""
                 raise FixAbortedError(f"expected {expected} dwells, found {len(dwells)}{detail}")
-            self._guard(run, lambda: False, streams=not final)
+            self._guard(run, lambda: False, streams=False)
             await self._tick()
 
     def _guard(self, run: FixRun, cancelled: Callable[[], bool], *, streams: bool = True) -> None:
