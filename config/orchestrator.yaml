@@ -25,7 +25,7 @@ orchestrator:
     # timeout of one turntable move, s (range 0.1 to 3600)
     rotate_timeout: 60.0
     # a stream silent this long fails the fix, s (range 0.01 to 60)
-    stream_timeout: 1.0
+    stream_timeout: 2.0
     # observe instead of drive: a fix from whatever dwells the streams show (bag playback)
     passive: false
     # passive: the observation ends once the streams are silent this long, s (range 0.1 to 600)

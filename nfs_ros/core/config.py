@@ -84,7 +84,8 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("rotate_timeout", 60.0, "timeout of one turntable move, s", 0.1, 3600.0),
     # -- guards
-    ParamSpec("stream_timeout", 1.0, "a stream silent this long fails the fix, s", 0.01, 60.0),
+    # 2 s: a loaded 2-core machine was seen to stall a whole in-process bringup for over 1 s
+    ParamSpec("stream_timeout", 2.0, "a stream silent this long fails the fix, s", 0.01, 60.0),
     ParamSpec(
         "gyro.expected_rate_hz",
         0.0,
