@@ -9,7 +9,8 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+
+from nfs_ros.nodes.qos import STREAM_QOS
 
 
 class Collector:
@@ -18,7 +19,9 @@ class Collector:
     def __init__(self, node: Node, msg_type: Any, topic: str, *, sensor_qos: bool = True) -> None:
         self.messages: list[Any] = []
         self._cond = threading.Condition()
-        qos = qos_profile_sensor_data if sensor_qos else 10
+        # The streams' own reliable deep QoS: a best-effort depth-5 reader on a busy test
+        # executor loses the driver's bursts and the counts the tests wait for come late.
+        qos = STREAM_QOS if sensor_qos else 10
         self._sub = node.create_subscription(msg_type, topic, self._cb, qos)
 
     def _cb(self, msg: Any) -> None:
@@ -26,7 +29,7 @@ class Collector:
             self.messages.append(msg)
             self._cond.notify_all()
 
-    def wait_for(self, predicate: Callable[[list[Any]], bool], timeout: float = 10.0) -> bool:
+    def wait_for(self, predicate: Callable[[list[Any]], bool], timeout: float = 30.0) -> bool:
         with self._cond:
             return self._cond.wait_for(lambda: predicate(self.messages), timeout)
 
