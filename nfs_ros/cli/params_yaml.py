@@ -1,115 +1,194 @@
-"""Update keys of a ROS parameter YAML file (``node: ros__parameters: ...``), keeping the rest.
+"""Set keys of a ROS parameter YAML file in place, keeping every comment and every other key.
 
-The file is edited line by line so that its comments and layout survive; the result is parsed
-again and compared with the intended parameters, and only if that check fails is the file
-rewritten from the parsed data (comments lost, values right).
+The file goes through ruamel.yaml's round-trip loader and dumper, so comments, key order, quotes
+and layout survive; a value is replaced where it stands. A file that does not parse, or that
+holds a key twice, is refused before anything is written. The result is read back twice before
+it replaces the file: by ruamel (nothing but the written keys changed) and by the loader the
+orchestrator itself uses (``core.config.load_params_file``: the node will see the new values).
+
+Node sections recognised (the loader's rule): ``/**`` and any key whose last path segment is the
+node name (``orchestrator``, ``/nfs/orchestrator``, ``/**/orchestrator``). Node-specific values
+override ``/**`` ones, so a key is replaced where it takes effect: in every node-specific
+section that sets it, else in ``/**``; a key set nowhere is added to the last node-specific
+section (or ``/**``), nested (``gyro: key:``) or dotted (``gyro.key:``) as the section already
+writes that group; a file without any section for the node gets a ``/**/<node>`` section.
 """
 
 from __future__ import annotations
 
-import copy
+import io
+import math
 import os
-import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from nfs_ros.errors import ConfigError
 
-NODE_KEYS = ("orchestrator", "/nfs/orchestrator", "/**")  # first present is updated
+NODE_NAME = "orchestrator"
+NEW_SECTION = "/**/" + NODE_NAME  # what a file without the node's section gets
+WILDCARD = "/**"
+PARAMS_KEY = "ros__parameters"
+
+
+class _Float(float):
+    """A float written so YAML 1.1 (PyYAML, what rclpy loads with) and 1.2 both read a float."""
 
 
 def format_value(value: float) -> str:
-    """A float both YAML 1.1 (PyYAML) and 1.2 (yaml-cpp) read as a float."""
+    """``value`` as a YAML float: 6 significant digits, always a '.' in the mantissa."""
+    if math.isnan(value):
+        return ".nan"
+    if math.isinf(value):
+        return ".inf" if value > 0 else "-.inf"
     text = f"{value:.6g}"
     mantissa, _, exponent = text.partition("e")
-    if "." not in mantissa and mantissa not in ("inf", "-inf", "nan"):
+    if "." not in mantissa:
         mantissa += ".0"
     return mantissa + ("e" + exponent if exponent else "")
 
 
-def _key_pattern(key: str) -> re.Pattern[str]:
-    quoted = re.escape(key)
-    return re.compile(rf"^(\s*)(?:{quoted}|'{quoted}'|\"{quoted}\"):\s*(#.*)?$")
+def _yaml() -> Any:
+    from ruamel.yaml import YAML
+
+    yaml = YAML(typ="rt")
+    yaml.preserve_quotes = True
+    yaml.width = 4096  # never re-wrap a long comment or value
+    yaml.allow_duplicate_keys = False
+    yaml.representer.add_representer(
+        _Float, lambda rep, v: rep.represent_scalar("tag:yaml.org,2002:float", format_value(v))
+    )
+    return yaml
 
 
-def _block_end(lines: list[str], start: int, indent: int) -> int:
-    """Index after the last line of the block opened at ``start`` (children indented more)."""
-    end = start + 1
-    last = start + 1
-    while end < len(lines):
-        stripped = lines[end].strip()
-        if stripped and not stripped.startswith("#"):
-            if len(lines[end]) - len(lines[end].lstrip()) <= indent:
-                break
-            last = end + 1
-        end += 1
-    return last
+def _indent_of(text: str) -> int:
+    """Indentation step of the file's block mappings (2 if it has none)."""
+    for line in text.splitlines():
+        stripped = line.lstrip(" ")
+        if stripped and not stripped.startswith("#") and len(line) > len(stripped):
+            return len(line) - len(stripped)
+    return 2
 
 
-def _find(lines: list[str], key: str, lo: int, hi: int, indent: int | None) -> int | None:
-    pattern = _key_pattern(key)
-    for i in range(lo, hi):
-        match = pattern.match(lines[i])
-        if match and (indent is None or len(match.group(1)) == indent):
-            return i
+def _load(yaml: Any, text: str, where: str) -> Any:
+    from ruamel.yaml.error import MarkedYAMLError, YAMLError
+
+    try:
+        return yaml.load(text)
+    except MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        line = f":{mark.line + 1}" if mark is not None else ""
+        problem = " ".join(str(exc.problem or exc.context or "invalid YAML").split())
+        if "duplicate key" in str(exc):
+            problem = f"duplicate key ({problem})"
+        raise ConfigError(f"{where}{line}: cannot parse as YAML: {problem}") from None
+    except YAMLError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"{where}: cannot parse as YAML: {first}") from None
+
+
+def _sections(data: Mapping[Any, Any], node: str, where: str) -> tuple[list[Any], Any]:
+    """(node-specific section keys in file order, the ``/**`` key or None)."""
+    specific = []
+    wildcard = None
+    for key in data:
+        text = str(key)
+        if text == WILDCARD:
+            wildcard = key
+        elif text.rstrip("/").split("/")[-1] == node:
+            specific.append(key)
+        else:
+            continue
+        section = data[key]
+        if not isinstance(section, Mapping) or not isinstance(section.get(PARAMS_KEY), Mapping):
+            raise ConfigError(f"{where}: '{text}' has no {PARAMS_KEY} mapping")
+    return specific, wildcard
+
+
+def _lookup(params: Mapping[Any, Any], group: str, key: str) -> tuple[Any, str] | None:
+    """(the mapping holding it, its key there) for ``group.key``, nested or dotted."""
+    dotted = f"{group}.{key}"
+    if dotted in params:
+        return params, dotted
+    nested = params.get(group)
+    if isinstance(nested, Mapping) and key in nested:
+        return nested, key
     return None
 
 
-def _indent(line: str) -> int:
-    return len(line) - len(line.lstrip())
+def _add(params: Any, group: str, key: str, value: _Float, note: str) -> None:
+    from ruamel.yaml.comments import CommentedMap
+
+    nested = params.get(group)
+    if nested is None and any(str(k).startswith(group + ".") for k in params):
+        params[f"{group}.{key}"] = value  # the section writes this group dotted
+        _set_comment(params, f"{group}.{key}", note)
+        return
+    if nested is None:
+        nested = params[group] = CommentedMap()
+    elif not isinstance(nested, Mapping):
+        raise ConfigError(f"'{group}' is not a mapping of parameters")
+    nested[key] = value
+    _set_comment(nested, key, note)
 
 
-def _edit(text: str, node: str, group: str, values: Mapping[str, str], note: str) -> str | None:
-    lines = text.splitlines()
-    top = _find(lines, node, 0, len(lines), 0)
-    if top is None:
-        block = [f"{node}:", "  ros__parameters:", f"    {group}:"]
-        block += [f"      {k}: {v}  # {note}" for k, v in values.items()]
-        return "\n".join([*lines, *([""] if lines else []), *block]) + "\n"
-    top_end = _block_end(lines, top, 0)
-    ros = _find(lines, "ros__parameters", top + 1, top_end, None)
-    if ros is None:
+def _set_comment(mapping: Any, key: Any, text: str) -> None:
+    """Put ``# text`` at the end of ``key``'s line, keeping the comment lines that follow it.
+
+    ruamel stores the comment lines between two keys in the first key's end-of-line token, so
+    replacing that token would drop them: only its first line is replaced.
+    """
+    entry = mapping.ca.items.get(key)
+    if entry is None or len(entry) < 3 or entry[2] is None:
+        mapping.yaml_add_eol_comment("# " + text, key, column=0)
+        entry = mapping.ca.items[key]
+    token = entry[2]
+    value = token.value
+    if value.lstrip(" ").startswith("#"):  # the line has a comment: replace it
+        value = value[value.index("\n") :] if "\n" in value else ""
+    token.value = " # " + text + value  # the emitter adds one more space
+
+
+def _comment_of(mapping: Any, key: Any) -> str | None:
+    """Text of the comment at the end of ``key``'s line, if any."""
+    entry = mapping.ca.items.get(key)
+    token = entry[2] if entry is not None and len(entry) > 2 else None
+    if token is None or not token.value.lstrip(" ").startswith("#"):
         return None
-    ros_indent = _indent(lines[ros])
-    ros_end = _block_end(lines, ros, ros_indent)
-    child = next(
-        (_indent(lines[i]) for i in range(ros + 1, ros_end) if lines[i].strip()), ros_indent + 2
-    )
-    grp = _find(lines, group, ros + 1, ros_end, child)
-    pending = dict(values)
-    for key in list(pending):  # flat dotted keys (gyro.arw_...: 0.1) directly under ros__params
-        i = _find(lines, f"{group}.{key}", ros + 1, ros_end, child)
-        if i is not None:
-            lines[i] = _replace_value(lines[i], pending.pop(key))
-    if grp is None:
-        if not pending:
-            return "\n".join(lines) + "\n"
-        pad = " " * child
-        new = [f"{pad}{group}:"] + [f"{pad}  {k}: {v}  # {note}" for k, v in pending.items()]
-        lines[ros_end:ros_end] = new
-        return "\n".join(lines) + "\n"
-    grp_end = _block_end(lines, grp, child)
-    leaf = next(
-        (_indent(lines[i]) for i in range(grp + 1, grp_end) if lines[i].strip()), child + 2
-    )
-    for key in list(pending):
-        i = _find(lines, key, grp + 1, grp_end, leaf)
-        if i is not None:
-            lines[i] = _replace_value(lines[i], pending.pop(key))
-    lines[grp_end:grp_end] = [f"{' ' * leaf}{k}: {v}  # {note}" for k, v in pending.items()]
-    return "\n".join(lines) + "\n"
+    return str(token.value.lstrip(" ")[1:].split("\n", 1)[0].strip())
 
 
-def _replace_value(line: str, value: str) -> str:
-    match = re.match(r"^(\s*[^:#]+:\s*)([^#]*?)(\s*#.*)?$", line)
-    if not match:
-        return line
-    return f"{match.group(1)}{value}{match.group(3) or ''}"
+def _plain(node: Any) -> Any:
+    """Plain dicts/lists/scalars of a ruamel tree (for comparing two loads)."""
+    if isinstance(node, Mapping):
+        return {str(k): _plain(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_plain(v) for v in node]
+    if isinstance(node, float):
+        return float(node)
+    return node
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        if math.isnan(a) or math.isnan(b):
+            return math.isnan(a) and math.isnan(b)
+        return abs(a - b) <= 1e-5 * max(abs(a), abs(b))  # 6 significant digits are written
+    return bool(type(a) is type(b) and a == b)
 
 
 def update_parameters(
-    path: Path, group: str, values: Mapping[str, float], note: str = "from ./nfs allan"
+    path: Path,
+    group: str,
+    values: Mapping[str, float],
+    note: str = "from ./nfs allan",
+    *,
+    comments: Mapping[str, str] | None = None,
+    node: str = NODE_NAME,
 ) -> str:
     """Set ``<node>.ros__parameters.<group>.<key>`` for each value, creating what is missing.
 
@@ -117,67 +196,117 @@ def update_parameters(
         path: the YAML file (created if missing).
         group: parameter group, e.g. "gyro".
         values: key (without the group) → value.
-        note: comment put on lines that are added.
+        note: end-of-line comment on keys that are added.
+        comments: key → end-of-line comment to put on that key (added or replaced), e.g. the
+            value's confidence interval; keys without one keep their comment.
+        node: node name of the sections to edit.
 
     Returns:
-        The node key that was updated.
+        The section key(s) edited, comma separated.
 
     Raises:
-        ConfigError: the file is not a YAML mapping of ROS parameters, or cannot be written.
+        ConfigError: the file does not parse, holds a duplicate key, is not a ROS parameter
+            file, or cannot be written; or the result does not read back as intended.
     """
-    import yaml  # PyYAML ships with rclpy; imported only when parameters are written
+    from nfs_ros.core.config import load_params_file
 
+    where = str(path)
     try:
         text = path.read_text() if path.exists() else ""
-        data: Any = yaml.safe_load(text) if text.strip() else {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: cannot read as YAML ({exc})") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: cannot read ({exc})") from None
+    yaml = _yaml()
+    step = _indent_of(text)
+    yaml.indent(mapping=step, sequence=step + 2, offset=step)
+    data: Any = _load(yaml, text, where) if text.strip() else None
     if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: not a ROS parameter file (top level is not a mapping)")
-    node = next((k for k in NODE_KEYS if k in data), NODE_KEYS[0])
-    expected = copy.deepcopy(data)
-    params = expected.setdefault(node, {})
-    if params is None:
-        params = expected[node] = {}
-    if not isinstance(params, dict) or not isinstance(params.get("ros__parameters", {}), dict):
-        raise ConfigError(f"{path}: '{node}' is not a 'ros__parameters' mapping")
-    ros = params.setdefault("ros__parameters", {})
-    nested = ros.get(group)
-    if nested is not None and not isinstance(nested, dict):
-        raise ConfigError(f"{path}: '{node}.ros__parameters.{group}' is not a mapping")
+        from ruamel.yaml.comments import CommentedMap
+
+        data = CommentedMap()
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: not a ROS parameter file (top level is not a mapping)")
+    specific, wildcard = _sections(data, node, where)
+    if not specific and wildcard is None:
+        from ruamel.yaml.comments import CommentedMap
+
+        data[NEW_SECTION] = CommentedMap({PARAMS_KEY: CommentedMap()})
+        specific = [NEW_SECTION]
+    before = _plain(data)
+    edited: list[str] = []
     for key, value in values.items():
-        if f"{group}.{key}" in ros:
-            ros[f"{group}.{key}"] = float(value)
-        else:
-            ros.setdefault(group, {})[key] = float(value)
-    formatted = {k: format_value(float(v)) for k, v in values.items()}
-    new_text = _edit(text, node, group, formatted, note)
-    if new_text is None or _parses_to(new_text, expected) is False:
-        new_text = yaml.safe_dump(expected, sort_keys=False)
+        new = _Float(float(value))
+        comment = (comments or {}).get(key)
+        holders = [s for s in specific if _lookup(data[s][PARAMS_KEY], group, key)]
+        if not holders and wildcard is not None:
+            holders = [wildcard] if _lookup(data[wildcard][PARAMS_KEY], group, key) else []
+        for section in holders:
+            found = _lookup(data[section][PARAMS_KEY], group, key)
+            assert found is not None
+            mapping, name = found
+            mapping[name] = new
+            kept = comment or _comment_of(mapping, name)
+            if kept:  # re-placed two spaces after the new value
+                _set_comment(mapping, name, kept)
+        if not holders:
+            target = specific[-1] if specific else wildcard
+            _add(data[target][PARAMS_KEY], group, key, new, comment or note)
+            holders = [target]
+        edited += [str(section) for section in holders]
+    out = io.StringIO()
+    yaml.dump(data, out)
+    new_text = out.getvalue()
+    _check(new_text, before, group, values, node, where, load_params_file)
     tmp = path.with_name(path.name + ".tmp")
     try:
         tmp.write_text(new_text)
+        if path.exists():
+            os.chmod(tmp, path.stat().st_mode & 0o7777)
         os.replace(tmp, path)
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot write ({exc})") from exc
-    return node
+        tmp.unlink(missing_ok=True)
+        raise ConfigError(f"{where}: cannot write ({exc})") from None
+    return ", ".join(dict.fromkeys(edited))
 
 
-def _parses_to(text: str, expected: Any) -> bool:
-    import yaml
+def _check(
+    new_text: str,
+    before: Any,
+    group: str,
+    values: Mapping[str, float],
+    node: str,
+    where: str,
+    loader: Any,
+) -> None:
+    """Read the new text back: only the written keys changed, and the node sees the values."""
+    after = _plain(_load(_yaml(), new_text, where + " (as written)"))
+    written = {f"{group}.{k}" for k in values}
 
-    try:
-        loaded = yaml.safe_load(text)
-    except yaml.YAMLError:
-        return False
-    return bool(_close(loaded, expected))
+    def strip(tree: Any) -> Any:  # the tree without the written keys
+        if not isinstance(tree, dict):
+            return tree
+        out = {}
+        for k, v in tree.items():
+            if k in written:
+                continue
+            if k == group and isinstance(v, dict):
+                v = {kk: vv for kk, vv in v.items() if f"{group}.{kk}" not in written}
+                if not v:
+                    continue
+            out[k] = strip(v)
+        return out
 
+    if not _same(strip(before), strip(after)):
+        raise ConfigError(f"{where}: writing would change other keys; file left as it was")
+    import tempfile
 
-def _close(a: Any, b: Any) -> bool:
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
-    if isinstance(a, float) and isinstance(b, float):
-        return abs(a - b) <= 1e-5 * max(abs(a), abs(b))  # 6 significant digits written
-    return bool(a == b)
+    with tempfile.TemporaryDirectory() as tmp:
+        probe = Path(tmp) / "check.yaml"
+        probe.write_text(new_text)
+        seen = loader(probe, node)
+    for key, value in values.items():
+        got = seen.get(f"{group}.{key}")
+        if not isinstance(got, float) or not _same(got, float(value)):
+            raise ConfigError(
+                f"{where}: {node} would read {group}.{key} = {got!r}, not {value}; "
+                "file left as it was"
+            )

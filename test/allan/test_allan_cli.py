@@ -15,6 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from nfs_ros.bag.imu_reader import read_imu
 from nfs_ros.cli.main import main
+from nfs_ros.core.config import load_params_file
 from nfs_ros.errors import BagError
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -196,8 +197,7 @@ def test_write_params_keeps_other_keys_and_comments(
     assert (
         run_cli([tmp_path / "r.npy", "--rate", RATE_HZ, "--write-params", fresh], capsys)[0] == 0
     )
-    gyro = yaml.safe_load(fresh.read_text())["orchestrator"]["ros__parameters"]["gyro"]
-    assert gyro["arw_deg_per_sqrt_h"] > 0.0
+    assert load_params_file(fresh, "orchestrator")["gyro.arw_deg_per_sqrt_h"] > 0.0
 
 
 def test_plot_is_written(
