@@ -19,7 +19,7 @@ from __future__ import annotations
 import io
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, MutableMapping
 from pathlib import Path
 from typing import Any
 
@@ -223,7 +223,7 @@ def update_parameters(
         from ruamel.yaml.comments import CommentedMap
 
         data = CommentedMap()
-    if not isinstance(data, Mapping):
+    if not isinstance(data, MutableMapping):
         raise ConfigError(f"{where}: not a ROS parameter file (top level is not a mapping)")
     specific, wildcard = _sections(data, node, where)
     if not specific and wildcard is None:
