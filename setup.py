@@ -19,7 +19,7 @@ setup(
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="nfs_ros maintainers",
-    maintainer_email="nfs-ros@example.com",
+    maintainer_email="nfs-ros-maintainers@users.noreply.github.com",
     description="North finding with a fiber-optic gyro on a turntable.",
     license="Apache-2.0",
     entry_points={
@@ -28,6 +28,12 @@ setup(
             f"inclinometer_driver = {PACKAGE}.nodes.inclinometer_driver:main",
             f"turntable = {PACKAGE}.nodes.turntable:main",
             f"orchestrator = {PACKAGE}.nodes.orchestrator:main",
+            # the tools, as `./nfs NAME` runs them: `ros2 run nfs_ros replay BAG --json`
+            f"bringup = {PACKAGE}.cli.main:bringup",
+            f"replay = {PACKAGE}.cli.main:replay",
+            f"allan = {PACKAGE}.cli.main:allan",
+            f"find_north = {PACKAGE}.cli.main:find_north",
+            f"play = {PACKAGE}.cli.main:play",
         ],
     },
 )

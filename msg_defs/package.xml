@@ -4,7 +4,7 @@
   <name>nfs_interfaces</name>
   <version>0.1.0</version>
   <description>Messages, services and actions of the nfs_ros north finder.</description>
-  <maintainer email="nfs-ros@example.com">nfs_ros maintainers</maintainer>
+  <maintainer email="nfs-ros-maintainers@users.noreply.github.com">nfs_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from nfs_ros.errors import NfsError
 
@@ -56,6 +56,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+
+
+def _console_script(command: str) -> Callable[[], int]:
+    """The entry point of one subcommand as an executable of its own (setup.py)."""
+
+    def entry() -> int:
+        return main([command, *sys.argv[1:]])
+
+    entry.__name__ = command.replace("-", "_")
+    return entry
+
+
+bringup = _console_script("bringup")
+replay = _console_script("replay")
+allan = _console_script("allan")
+find_north = _console_script("find-north")
+play = _console_script("play")
 
 
 if __name__ == "__main__":

@@ -28,9 +28,8 @@ from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
 from nfs_ros.nodes.lifecycle_main import SerialDriverNode
 from nfs_ros.nodes.orchestrator import Orchestrator
 from nfs_ros.nodes.turntable import Turntable
+from nfs_ros.resources import config_dir
 
-PACKAGE_ROOT = Path(__file__).resolve().parents[2]
-CONFIG_DIR = PACKAGE_ROOT / "config"
 DRIVER_NODES = ("gyro_driver", "inclinometer_driver", "turntable")
 ALL_NODES = (*DRIVER_NODES, "orchestrator")
 DEFAULT_NAMESPACE = "nfs"
@@ -41,7 +40,8 @@ def default_params_files(sim: bool) -> list[Path]:
     names = [f"{name}.yaml" for name in (*DRIVER_NODES, "orchestrator")]
     if sim:
         names.append("sim.yaml")
-    return [CONFIG_DIR / name for name in names if (CONFIG_DIR / name).exists()]
+    config = config_dir()
+    return [config / name for name in names if (config / name).exists()]
 
 
 def node_parameters(files: list[Path], node_name: str) -> dict[str, Any]:
