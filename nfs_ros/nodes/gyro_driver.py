@@ -24,7 +24,7 @@ from sensor_msgs.msg import Imu
 from nfs_ros.core.units import deg_per_sqrt_h_to_rad_per_sqrt_s
 from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import RateMessage
-from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
+from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.protocols import kvh
 from nfs_ros.transport.serial_port import SerialTransport
 

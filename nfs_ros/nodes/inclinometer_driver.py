@@ -17,7 +17,7 @@ from sensor_msgs.msg import Imu
 
 from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import imu_from_tilt
-from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
+from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.protocols import jewell
 from nfs_ros.transport.serial_port import SerialTransport
 

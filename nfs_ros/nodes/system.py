@@ -25,8 +25,8 @@ from nfs_ros.core.config import load_params_file
 from nfs_ros.errors import ConfigError, DeviceError
 from nfs_ros.nodes.gyro_driver import GyroDriver
 from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
-from nfs_ros.nodes.lifecycle_main import SerialDriverNode
 from nfs_ros.nodes.orchestrator import Orchestrator
+from nfs_ros.nodes.serial_driver import SerialDriverNode
 from nfs_ros.nodes.turntable import Turntable
 from nfs_ros.resources import config_dir
 

@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from nfs_ros.errors import ConfigError, DeviceError, ProtocolError, TransportError
 from nfs_ros.nodes.convert import joint_state
 from nfs_ros.nodes.diagnostics import ERROR, OK, WARN
-from nfs_ros.nodes.lifecycle_main import SerialDriverNode, finite, run_node
+from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.protocols import zaber
 from nfs_ros.transport.serial_port import SerialTransport
 

@@ -103,7 +103,7 @@ def harness(ros_context: Any, tmp_path: Path, request: pytest.FixtureRequest) ->
     assert system._executor is not None
     system._executor.add_node(client)
     assert system.orchestrator is not None
-    streams = system.orchestrator._streams
+    streams = system.orchestrator.streams.all_stats
     wait_until(
         lambda: all(not math.isinf(s.silent_for(time.monotonic())) for s in streams.values()),
         10.0,

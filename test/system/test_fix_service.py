@@ -111,11 +111,11 @@ def test_requests_that_cannot_be_honoured_are_refused(harness: Harness) -> None:
 @pytest.mark.orchestrator(latitude_deg=math.nan)
 def test_no_latitude_no_fix(harness: Harness) -> None:
     """Without the parameter and without a NavSatFix there is no fix at all."""
-    harness.system.orchestrator._navsat_latitude = None
+    harness.system.orchestrator.streams.forget_navsat()
     navsat = harness.system._navsat_node
     assert navsat is not None
     harness.system._executor.remove_node(navsat)
-    harness.system.orchestrator._navsat_latitude = None
+    harness.system.orchestrator.streams.forget_navsat()
     answer = harness.call_find_north()
     assert not answer.success
     assert "no latitude" in answer.message

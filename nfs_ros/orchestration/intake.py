@@ -53,6 +53,8 @@ class StreamIntake:
 
     def stop(self, timeout: float = 2.0) -> None:
         """Stop the thread (idempotent); messages still queued stay in the subscriptions."""
+        if self._stop.is_set():
+            return
         self._stop.set()
         self._wake.trigger()
         if self._thread.is_alive() and self._thread is not threading.current_thread():

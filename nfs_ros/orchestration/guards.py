@@ -1,0 +1,56 @@
+"""The checks that end a fix with its reason (each raises FixAbortedError; nothing is published).
+
+The disturbance test itself is core (nfs_ros/core/guards.py); a data callback that sees one sets
+``run.failure``, and :func:`check_run` raises it at the sequence's next look.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.errors import FixAbortedError
+from nfs_ros.orchestration.ports import StreamsPort
+from nfs_ros.orchestration.run import FixRun
+
+
+def check_streams(streams: StreamsPort, config: OrchestratorConfig) -> None:
+    """Every required stream alive within ``stream_timeout``; the gyro near its expected rate."""
+    now = time.monotonic()
+    required = [("gyro", "gyro/rate"), ("joint", "turntable/joint_states")]
+    if config.tilt_required:
+        required.append(("tilt", "inclinometer/tilt"))
+    for key, topic in required:
+        silent = streams.stats(key).silent_for(now)
+        if silent > config.stream_timeout:
+            what = "never received" if math.isinf(silent) else f"silent for {silent:.2f} s"
+            raise FixAbortedError(f"{topic} {what} (stream_timeout {config.stream_timeout} s)")
+    expected = config.expected_rate_hz
+    gyro_rate = streams.stats("gyro").rate_hz
+    if expected > 0 and gyro_rate and gyro_rate < 0.9 * expected:
+        raise FixAbortedError(f"gyro/rate at {gyro_rate:.1f} Hz, expected {expected:.1f} Hz")
+
+
+def check_run(
+    run: FixRun,
+    cancelled: Callable[[], bool],
+    streams: StreamsPort | None,
+    *,
+    tilt: bool = True,
+) -> None:
+    """Cancel, a failure seen by the data callbacks, the streams (unless None), the tilt limit
+    (unless ``tilt`` is false: passive mode observes whatever the platform does)."""
+    if cancelled():
+        raise FixAbortedError("cancelled")
+    if run.failure is not None:
+        raise FixAbortedError(run.failure)
+    if streams is not None:
+        check_streams(streams, run.config)
+    limit = math.radians(run.config.tilt_limit_deg)
+    if tilt and run.max_tilt > limit:
+        raise FixAbortedError(
+            f"platform tilted {math.degrees(run.max_tilt):.3f} deg, beyond tilt.limit_deg "
+            f"{run.config.tilt_limit_deg}"
+        )

@@ -1,0 +1,88 @@
+"""The ports the fix sequence runs over: the turntable, the device streams, the status.
+
+The sequence (sequence.py) knows nothing of ROS; the node implements these with a service client,
+subscriptions and publishers (turntable.py, streams.py, outputs.py), and a simulator or a test can
+implement them with plain Python.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from enum import IntEnum
+from typing import Protocol
+
+from nfs_ros.orchestration.run import StreamStats
+
+
+class Phase(IntEnum):
+    """Where a fix is; the values are nfs_interfaces/msg/NorthFinderStatus's STATE_*."""
+
+    IDLE = 0
+    ROTATING = 1
+    SETTLING = 2
+    MEASURING = 3
+    SOLVING = 4
+    DONE = 5
+    FAILED = 6
+
+    @property
+    def label(self) -> str:
+        """The `state_name` of NorthFinderStatus: idle, rotating, ..."""
+        return self.name.lower()
+
+
+#: Per-request progress report: phase name, position index, position count, progress 0..1.
+Feedback = Callable[[str, int, int, float], None]
+
+
+class TurntablePort(Protocol):
+    """Moves the turntable and says where it is."""
+
+    def available(self) -> bool:
+        """Whether a move can be commanded now."""
+        ...
+
+    def angle(self) -> float | None:
+        """The latest reported turntable angle (rad), None before the first."""
+        ...
+
+    async def rotate_to(self, angle: float, timeout: float) -> float:
+        """Move to ``angle`` (rad, absolute); the encoder angle reached.
+
+        Raises:
+            FixAbortedError: the move failed or did not answer within ``timeout`` (+ margin).
+        """
+        ...
+
+
+class StreamsPort(Protocol):
+    """The device streams as the sequence sees them, and the pace it looks at them."""
+
+    def stats(self, name: str) -> StreamStats:
+        """Arrival statistics of "gyro", "tilt" or "joint"."""
+        ...
+
+    def navsat_latitude(self) -> float | None:
+        """The latest valid NavSatFix latitude (rad), None when none arrived."""
+        ...
+
+    async def tick(self) -> None:
+        """Wait a short while (the node's 20 Hz tick) for data to arrive."""
+        ...
+
+
+class StatusPort(Protocol):
+    """Where the sequence reports its phase (the `status` topic)."""
+
+    def report(
+        self,
+        phase: Phase,
+        *,
+        progress: float = 0.0,
+        index: int = 0,
+        count: int = 0,
+        scheme: str | None = None,
+        failure: str | None = None,
+    ) -> None:
+        """The fix is now in ``phase``."""
+        ...

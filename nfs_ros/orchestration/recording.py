@@ -1,0 +1,57 @@
+"""The bag of one fix: the raw streams as received, the NavSatFix and the `heading` result.
+
+Each topic is declared with the QoS its publishers offered, so `ros2 bag play` offers the same.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from rclpy.node import Node
+
+from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.errors import NfsError
+from nfs_ros.nodes.qos import LATCHED_QOS, STREAM_QOS
+from nfs_ros.orchestration.requests import FixRequest
+from nfs_ros.orchestration.run import FixRun
+from nfs_ros.orchestration.streams import StreamInputs
+
+
+def open_recorder(
+    node: Node,
+    streams: StreamInputs,
+    heading_topic: str,
+    config: OrchestratorConfig,
+    request: FixRequest,
+) -> Any:
+    """A new open bag for the fix, or None when `record` is off."""
+    if not config.record:
+        return None
+    from nfs_ros.bag.recorder import BagRecorder
+
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
+    path = Path(config.bag_dir) / f"nfs_fix_{stamp}_{request.scheme}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    recorder = BagRecorder(path).open()
+    for subscription, msgtype in streams.raw_subscriptions():
+        topic = subscription.topic_name
+        offered = [info.qos_profile for info in node.get_publishers_info_by_topic(topic)]
+        recorder.add_topic(topic, msgtype, qos=offered or [STREAM_QOS])
+    navsat_topic = streams.navsat_sub.topic_name
+    recorder.add_topic(navsat_topic, "sensor_msgs/msg/NavSatFix", qos=[STREAM_QOS])
+    recorder.add_topic(heading_topic, "nfs_interfaces/msg/NorthFix", qos=[LATCHED_QOS])
+    return recorder
+
+
+def close_recorder(node: Node, run: FixRun) -> None:
+    """Close the run's bag (once; the streams stop writing to it). Errors are logged."""
+    with run.lock:
+        recorder, run.recorder = run.recorder, None
+        if recorder is None:
+            return
+        try:
+            recorder.close()
+        except NfsError as exc:
+            node.get_logger().error(f"closing bag {recorder.path}: {exc}")

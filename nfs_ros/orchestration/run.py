@@ -1,0 +1,119 @@
+"""One fix in progress (FixRun) and the arrival statistics of an input stream (StreamStats)."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.guards import DisturbanceMonitor
+from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.orchestration.requests import FixRequest
+
+
+@dataclass
+class StreamStats:
+    """Arrival statistics of one input topic (for guards and diagnostics)."""
+
+    count: int = 0
+    last_arrival: float = -math.inf  # monotonic s
+    window_start: float = field(default_factory=time.monotonic)
+    window_count: int = 0
+    rate_hz: float = 0.0
+    decode_errors: int = 0
+
+    def arrived(self, now: float, count: int = 1) -> None:
+        self.count += count
+        self.window_count += count
+        self.last_arrival = now
+
+    def roll_window(self, now: float) -> None:
+        span = now - self.window_start
+        if span > 0:
+            self.rate_hz = self.window_count / span
+        self.window_start, self.window_count = now, 0
+
+    def silent_for(self, now: float) -> float:
+        return now - self.last_arrival
+
+
+class Recorder(Protocol):
+    """What a run needs of its bag (nfs_ros.bag.recorder.BagRecorder)."""
+
+    def write(self, topic: str, data: bytes, log_time_ns: int) -> None: ...
+
+
+class FixRun:
+    """State of one fix in progress: its segmenter, disturbance guard and recorder.
+
+    Fed from the stream callbacks (intake thread) and read by the sequence coroutine, both under
+    ``lock``.
+    """
+
+    def __init__(
+        self, config: OrchestratorConfig, request: FixRequest, recorder: Any = None
+    ) -> None:
+        errors = config.error_model()
+        self.lock = threading.Lock()
+        self.config = config
+        self.request = request
+        self.segmenter = DwellSegmenter.for_config(config)
+        self.monitor = DisturbanceMonitor(
+            chunk_time=config.disturbance_chunk_time,
+            threshold_sigma=config.disturbance_threshold_sigma,
+            arw=errors.arw,
+            bias_instability=errors.bias_instability,
+            tilt_change=math.radians(config.disturbance_tilt_change_deg),
+        )
+        self.recorder = recorder  # None once closed (or when not recording)
+        self.freeze_stamp: float | None = None  # no raw sample stamped later is recorded
+        self.failure: str | None = None  # set by a data callback, raised by the sequence
+        self.monitored_dwell_start: float | None = None
+        self.max_tilt = 0.0
+        self.started = time.monotonic()
+
+    def record(self, topic: str, data: bytes, stamp: float, log_time_ns: int) -> None:
+        if self.recorder is not None and (self.freeze_stamp is None or stamp <= self.freeze_stamp):
+            self.recorder.write(topic, data, log_time_ns)
+
+    def fail(self, reason: str) -> None:
+        """Remember the first failure a data callback saw (the sequence raises it)."""
+        self.failure = self.failure or reason
+
+    def in_monitored_dwell(self, t: float) -> bool:
+        start = self.monitored_dwell_start
+        return start is not None and t >= start
+
+    def on_rates(self, t: np.ndarray, rate: np.ndarray, sample_variance: np.ndarray) -> None:
+        self.segmenter.feed_rates(t, rate)
+        start = self.monitored_dwell_start
+        if start is None or self.failure is not None:
+            return
+        first = int(np.searchsorted(t, start, side="left"))
+        for ti, ri, vi in zip(
+            t[first:].tolist(),
+            rate[first:].tolist(),
+            sample_variance[first:].tolist(),
+            strict=True,
+        ):
+            disturbance = self.monitor.add_rate(ti, ri, vi)
+            if disturbance is not None:
+                self.failure = disturbance.reason
+                return
+
+    def on_tilt(self, t: float, roll: float, pitch: float) -> None:
+        self.segmenter.feed_tilt(t, roll, pitch)
+        self.max_tilt = max(self.max_tilt, abs(roll), abs(pitch))
+        if self.in_monitored_dwell(t) and self.failure is None:
+            disturbance = self.monitor.add_tilt(t, roll, pitch)
+            if disturbance is not None:
+                self.failure = disturbance.reason
+
+    def on_joint(self, t: float, angle: float) -> None:
+        if self.freeze_stamp is None:  # else the last dwell is over: later moves are not ours
+            self.segmenter.feed_joint(t, angle)

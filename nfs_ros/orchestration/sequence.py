@@ -1,0 +1,356 @@
+"""The fix as plain async code: move, settle, dwell, solve, go home (and passive observation).
+
+Runs over the ports (ports.py) and nothing else: the ROS node awaits it on its executor, with the
+turntable behind `turntable/rotate` and the streams behind subscriptions; the same code runs
+wherever something implements the ports. Data reach the run (FixRun) from the streams' side; the
+sequence looks at it once per tick, under ``run.lock``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+from nfs_ros.core.estimators import solve, solve_positions
+from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
+from nfs_ros.core.types import Dwell, Fix
+from nfs_ros.errors import FixAbortedError, NfsError
+from nfs_ros.orchestration.guards import check_run
+from nfs_ros.orchestration.ports import Feedback, Phase, StatusPort, StreamsPort, TurntablePort
+from nfs_ros.orchestration.requests import NAVSAT_SOURCE, NO_LATITUDE
+from nfs_ros.orchestration.run import FixRun
+from nfs_ros.orchestration.vehicle import VehicleFix, to_vehicle
+
+FINALIZE_TIMEOUT = 2.0  # s to wait for the samples of the last dwell still in flight
+HOME_TOLERANCE = 1e-9  # rad: already home, no move
+
+
+class Log(Protocol):
+    """The logger the sequence writes to (rclpy's node logger, or logging.Logger)."""
+
+    def info(self, message: str) -> object: ...
+
+    def error(self, message: str) -> object: ...
+
+
+@dataclass(frozen=True)
+class FixOutcome:
+    """How a fix ended: the answer's success and message, and the fix when there is one."""
+
+    success: bool
+    message: str
+    vehicle: VehicleFix | None = None
+
+
+def never() -> bool:
+    return False
+
+
+class FixSequence:
+    """Runs one FixRun to its outcome over the turntable, streams and status ports."""
+
+    def __init__(
+        self,
+        turntable: TurntablePort,
+        streams: StreamsPort,
+        status: StatusPort,
+        log: Log,
+    ) -> None:
+        self.turntable = turntable
+        self.streams = streams
+        self.status = status
+        self.log = log
+
+    async def run(
+        self,
+        run: FixRun,
+        *,
+        publish: Callable[[VehicleFix], None],
+        finish: Callable[[], None],
+        feedback: Feedback | None = None,
+        cancelled: Callable[[], bool] = never,
+    ) -> FixOutcome:
+        """Measure and solve, ``publish`` the fix, ``finish`` (every path), go home, report.
+
+        ``finish`` runs once the measurement is over and before the move home (the node closes
+        the bag there, so the bag holds no homing move).
+        """
+        config, request = run.config, run.request
+        vehicle: VehicleFix | None = None
+        try:
+            if config.passive:
+                vehicle = await self.observe(run, cancelled)
+            else:
+                vehicle = await self.measure(run, feedback, cancelled)
+            publish(vehicle)
+            message = describe(vehicle, request.scheme, run.request.latitude_source)
+            success = True
+        except (FixAbortedError, NfsError) as exc:
+            message, success, vehicle = str(exc), False, None
+        finally:
+            finish()
+        home_error = "" if config.passive else await self.go_home(config.rotate_timeout)
+        if success:
+            self.status.report(Phase.DONE, progress=1.0, scheme=request.scheme)
+            self.log.info(message)
+            if home_error:
+                message += f"; warning: {home_error}"
+        else:
+            if home_error:
+                message += f"; and {home_error}"
+            self.fail(message, scheme=request.scheme)
+        return FixOutcome(success, message, vehicle)
+
+    def fail(self, reason: str, *, scheme: str | None = None) -> None:
+        """A fix failed (or was refused): log it and report it."""
+        self.log.error(f"fix failed: {reason}")
+        self.status.report(Phase.FAILED, failure=reason, scheme=scheme)
+
+    # -- active: the planned positions --------------------------------------------------------
+
+    async def measure(
+        self,
+        run: FixRun,
+        feedback: Feedback | None,
+        cancelled: Callable[[], bool],
+    ) -> VehicleFix:
+        config, request = run.config, run.request
+        positions = plan(
+            request.scheme,
+            request.dwell_time,
+            resolve_quadrant=config.resolve_quadrant,
+            positions=config.multi_position_count,
+        )
+        fine_pending = request.scheme == "adaptive"
+        # adaptive: the fine stage (two positions of dwell_time) is planned after the coarse one
+        planned_total = sum(p.dwell for p in positions) + (2 * request.dwell_time * fine_pending)
+        done_time = 0.0
+        first_move = time.monotonic()
+        index = 0
+        while index < len(positions):
+            position = positions[index]
+            last = index == len(positions) - 1 and not fine_pending
+            await self._dwell_at(
+                run, position, index, len(positions), done_time, planned_total, feedback,
+                cancelled, last=last,
+            )  # fmt: skip
+            done_time += position.dwell
+            index += 1
+            if index == len(positions) and fine_pending:
+                fine_pending = False
+                positions = positions + self._plan_fine_stage(run, index)
+        self.status.report(
+            Phase.SOLVING, progress=1.0, index=index, count=len(positions), scheme=request.scheme
+        )
+        dwells = await self._wait_dwells(run, len(positions))
+        self.log.info(
+            "dwells: "
+            + ", ".join(
+                f"{math.degrees(d.angle):.2f} deg {d.duration:.2f} s "
+                f"({d.sample_count} samples, sigma_mean "
+                f"{math.degrees(math.sqrt(d.mean_rate_variance)) * 3600:.4f} deg/h)"
+                for d in dwells
+            )
+        )
+        fix = solve(request.scheme, dwells, latitude=request.latitude, errors=config.error_model())
+        return vehicle_fix(run, fix, dwells, time.monotonic() - first_move)
+
+    async def _dwell_at(
+        self,
+        run: FixRun,
+        position: PlannedPosition,
+        index: int,
+        count: int,
+        done_time: float,
+        planned_total: float,
+        feedback: Feedback | None,
+        cancelled: Callable[[], bool],
+        *,
+        last: bool,
+    ) -> None:
+        config = run.config
+
+        def report(phase: Phase, extra: float = 0.0) -> None:
+            progress = min(1.0, (done_time + extra) / planned_total) if planned_total else 0.0
+            self.status.report(
+                phase, progress=progress, index=index, count=count, scheme=run.request.scheme
+            )
+            if feedback is not None:
+                feedback(phase.label, index, count, progress)
+
+        report(Phase.ROTATING)
+        with run.lock:  # the disturbance guard watches dwells only, never a move
+            run.monitored_dwell_start = None
+            run.monitor.reset()
+        reached = await self._rotate_to(position.angle, config.rotate_timeout)
+        tolerance = max(math.radians(config.stationary_tolerance_deg), 1e-9)
+        # Wait for the segmenter to see the stationary segment at the angle reached.
+        report(Phase.SETTLING)
+        while True:
+            check_run(run, cancelled, self.streams)
+            with run.lock:
+                angle = run.segmenter.open_angle
+                start = run.segmenter.open_dwell_start
+                measured = run.segmenter.open_dwell_duration
+                at_target = angle is not None and abs(angle - reached) <= 10 * tolerance
+                if at_target and start is not None and run.monitored_dwell_start is None:
+                    run.monitored_dwell_start = start
+            if run.monitored_dwell_start is not None and measured > 0.0:
+                report(Phase.MEASURING, min(measured, position.dwell))
+            if run.monitored_dwell_start is not None and measured >= position.dwell:
+                break
+            await self.streams.tick()
+        if last:
+            # The last dwell ends here: nothing stamped later is recorded, so the bag's last
+            # stationary segment ends where the live one does (nfs_ros/core/segmenter.py).
+            with run.lock:
+                run.freeze_stamp = run.segmenter.latest_joint_stamp
+                run.segmenter.close(wait_for_streams=True)
+
+    async def _wait_dwells(self, run: FixRun, expected: int) -> list[Dwell]:
+        """The ``expected`` dwells once final: the last one's samples still in flight arrive
+        (FINALIZE_TIMEOUT at most) before the segmenter is told to finish."""
+        deadline = time.monotonic() + FINALIZE_TIMEOUT
+        while True:
+            with run.lock:
+                dwells = run.segmenter.dwells
+                waiting = run.segmenter.waiting_segments
+            if len(dwells) >= expected:
+                return dwells[:expected]
+            if time.monotonic() > deadline or not waiting:
+                with run.lock:
+                    run.segmenter.finalize()
+                    dwells = run.segmenter.dwells
+                    skipped = run.segmenter.skipped
+                if len(dwells) >= expected:
+                    return dwells[:expected]
+                detail = f" ({'; '.join(skipped)})" if skipped else ""
+                raise FixAbortedError(f"expected {expected} dwells, found {len(dwells)}{detail}")
+            check_run(run, never, None)
+            await self.streams.tick()
+
+    def _plan_fine_stage(self, run: FixRun, coarse_count: int) -> list[PlannedPosition]:
+        """Adaptive: where the fine positions go, from the coarse dwells so far.
+
+        The last coarse dwell is still open (the move to the first fine position will end it):
+        its statistics so far decide the plan. The final fix uses the completed dwells, so a
+        replay of the bag gets the same fix without knowing this snapshot.
+        """
+        request = run.request
+        with run.lock:
+            coarse = run.segmenter.dwells
+            snapshot = run.segmenter.snapshot_open_dwell()
+        if snapshot is not None:
+            coarse.append(snapshot)
+        if len(coarse) < coarse_count:
+            raise FixAbortedError(
+                f"adaptive: {len(coarse)} coarse dwells found, expected {coarse_count}"
+            )
+        coarse_fix = solve(
+            "four_position", coarse, latitude=request.latitude, errors=run.config.error_model()
+        )
+        return plan_adaptive_fine(coarse_fix, request.dwell_time)
+
+    # -- passive: whatever the streams show ---------------------------------------------------
+
+    async def observe(self, run: FixRun, cancelled: Callable[[], bool]) -> VehicleFix:
+        """Passive mode: segment whatever the streams show until they fall silent, then solve.
+
+        The turntable is never commanded (a bag player, or another process, moves it); the
+        disturbance guard is off since nobody planned the dwells.
+        """
+        config, request = run.config, run.request
+        started = time.monotonic()
+        gyro = self.streams.stats("gyro")
+        joint = self.streams.stats("joint")
+        gyro_count = gyro.count
+        self.status.report(Phase.MEASURING, scheme=request.scheme)
+        while True:
+            check_run(run, cancelled, None, tilt=False)
+            now = time.monotonic()
+            seen = gyro.count > gyro_count
+            if not seen and now - started > config.passive_start_timeout:
+                raise FixAbortedError(
+                    f"passive: no gyro/rate data within {config.passive_start_timeout} s"
+                )
+            quiet = min(gyro.silent_for(now), joint.silent_for(now))
+            if seen and quiet > config.passive_idle_time:
+                break
+            await self.streams.tick()
+        self.status.report(Phase.SOLVING, progress=1.0, scheme=request.scheme)
+        with run.lock:
+            run.segmenter.close()
+            dwells = run.segmenter.dwells
+            skipped = run.segmenter.skipped
+        if not dwells:
+            detail = f": {'; '.join(skipped[:3])}" if skipped else ""
+            raise FixAbortedError(f"passive: the streams showed no dwell{detail}")
+        latitude = request.latitude
+        if math.isnan(latitude):
+            navsat = self.streams.navsat_latitude()
+            if navsat is None:
+                raise FixAbortedError(NO_LATITUDE)
+            latitude = navsat
+            run.request = replace(request, latitude=latitude, latitude_source=NAVSAT_SOURCE)
+        scheme = request.scheme if request.scheme_given else None
+        fix = solve_positions(
+            dwells, latitude=latitude, errors=config.error_model(), scheme=scheme
+        )
+        return vehicle_fix(run, fix, dwells, dwells[-1].t_end - dwells[0].t_start)
+
+    # -- the turntable --------------------------------------------------------------------------
+
+    async def _rotate_to(self, angle: float, timeout: float) -> float:
+        if not self.turntable.available():
+            raise FixAbortedError("turntable/rotate service not available")
+        return await self.turntable.rotate_to(angle, timeout)
+
+    async def go_home(self, timeout: float) -> str:
+        """Back to θ = 0 at the end of every run; returns a problem, or ''."""
+        if not self.turntable.available():
+            return "turntable/rotate not available to return home"
+        angle = self.turntable.angle()
+        if angle is not None and abs(angle) < HOME_TOLERANCE:
+            return ""
+        try:
+            await self.turntable.rotate_to(0.0, timeout)
+        except FixAbortedError as exc:
+            self.log.error(f"return home failed: {exc}")
+            return f"return home failed: {exc}"
+        return ""
+
+
+def vehicle_fix(run: FixRun, fix: Fix, dwells: list[Dwell], duration: float) -> VehicleFix:
+    """The fix for the vehicle axis; roll and pitch from the dwell nearest θ = 0."""
+    config = run.config
+    tilt_dwell = min(dwells, key=lambda d: abs(math.remainder(d.angle, 2 * math.pi)))
+    return to_vehicle(
+        fix,
+        boresight_offset=math.radians(config.boresight_offset_deg),
+        roll=tilt_dwell.roll,
+        pitch=tilt_dwell.pitch,
+        tilt_variance=tilt_dwell.tilt_variance + config.error_model().tilt_sigma ** 2,
+        stamp=dwells[-1].t_end,
+        duration=duration,
+        dwell_times=tuple(d.duration for d in dwells),
+    )
+
+
+def describe(vehicle: VehicleFix, scheme: str, latitude_source: str) -> str:
+    """The answer's message for a fix: azimuth ± 1σ, latitude source, flags."""
+    fix = vehicle.fix
+    message = (
+        f"{scheme}: azimuth {math.degrees(vehicle.azimuth):.3f} deg "
+        f"+- {math.degrees(math.sqrt(fix.variance)):.3f} (1 sigma), "
+        f"latitude from {latitude_source}"
+    )
+    if fix.ambiguous:
+        message += (
+            f"; AMBIGUOUS: mirror solution {math.degrees(vehicle.azimuth_alternative):.3f} deg"
+        )
+    if not fix.reliable:
+        message += f"; flagged unreliable: {fix.warning}"
+    return message

@@ -1,0 +1,211 @@
+"""The orchestrator's inputs: the device streams on an intake node, decoded into the fix run.
+
+Data path (per sample, kept short): raw CDR from the subscriptions -> decoded stamp and value ->
+the run's recorder (bytes as received) and its DwellSegmenter / DisturbanceMonitor. Implements
+the sequence's StreamsPort (ports.py).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Awaitable, Callable
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
+from sensor_msgs.msg import Imu, JointState, NavSatFix
+
+from nfs_ros.bag.cdr import decode_imu
+from nfs_ros.errors import BagError, EstimationError
+from nfs_ros.nodes.convert import roll_pitch_from_quaternion
+from nfs_ros.nodes.qos import STREAM_QOS
+from nfs_ros.orchestration.intake import IntakeStream, StreamIntake
+from nfs_ros.orchestration.run import FixRun, StreamStats
+
+STREAM_NAMES = ("gyro", "tilt", "joint")
+
+
+def stamp_seconds(sec: int, nanosec: int) -> float:
+    """Header stamp to float seconds: the one formula live and replay share."""
+    return sec + nanosec * 1e-9
+
+
+class StreamInputs:
+    """Subscriptions of the device streams and the NavSatFix, drained on the intake thread.
+
+    The 1 kHz streams go to a small intake node on its own thread: rclpy takes one message per
+    wait-set round, and a round over the orchestrator's many services and timers (or a whole
+    bringup's) costs far more than one over these subscriptions (intake.py).
+    """
+
+    def __init__(self, node: Node, tick: Callable[[], Awaitable[None]]) -> None:
+        self._tick = tick
+        self.intake_node = Node(
+            f"{node.get_name()}_intake",
+            namespace=node.get_namespace(),
+            context=node.context,
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
+        intake = self.intake_node
+        noop = _taken_by_intake
+        self.gyro_sub = intake.create_subscription(Imu, "gyro/rate", noop, STREAM_QOS, raw=True)
+        self.tilt_sub = intake.create_subscription(
+            Imu, "inclinometer/tilt", noop, STREAM_QOS, raw=True
+        )
+        self.joint_sub = intake.create_subscription(
+            JointState, "turntable/joint_states", noop, STREAM_QOS, raw=True
+        )
+        self.navsat_sub = intake.create_subscription(NavSatFix, "fix", noop, 10, raw=True)
+        #: the fix in progress, fed by the callbacks; set and cleared by the node
+        self.run: FixRun | None = None
+        self._stats = {name: StreamStats() for name in STREAM_NAMES}
+        self._latest_joint_angle: float | None = None
+        self._navsat_latitude: float | None = None
+        self._intake = StreamIntake(
+            intake,
+            [
+                IntakeStream(self.gyro_sub, self._on_gyro),
+                IntakeStream(self.tilt_sub, one_by_one(self._on_tilt)),
+                IntakeStream(self.joint_sub, one_by_one(self._on_joint)),
+                IntakeStream(self.navsat_sub, one_by_one(self._on_navsat)),
+            ],
+            name=f"{node.get_name()}-intake",
+        )
+
+    # -- StreamsPort -----------------------------------------------------------------------------
+
+    def stats(self, name: str) -> StreamStats:
+        return self._stats[name]
+
+    def navsat_latitude(self) -> float | None:
+        return self._navsat_latitude
+
+    async def tick(self) -> None:
+        await self._tick()
+
+    # -- for the node -----------------------------------------------------------------------------
+
+    @property
+    def all_stats(self) -> dict[str, StreamStats]:
+        return self._stats
+
+    def latest_joint_angle(self) -> float | None:
+        return self._latest_joint_angle
+
+    def forget_navsat(self) -> None:
+        """Drop the latitude of the last NavSatFix (until the next one arrives)."""
+        self._navsat_latitude = None
+
+    def raw_subscriptions(self) -> list[tuple[Subscription, str]]:
+        """The recorded device streams with their message types."""
+        return [
+            (self.gyro_sub, "sensor_msgs/msg/Imu"),
+            (self.tilt_sub, "sensor_msgs/msg/Imu"),
+            (self.joint_sub, "sensor_msgs/msg/JointState"),
+        ]
+
+    def start(self) -> None:
+        self._intake.start()
+
+    def stop(self) -> None:
+        """Stop the intake thread (idempotent)."""
+        self._intake.stop()
+
+    def destroy(self) -> None:
+        """Stop the intake thread and destroy the intake node."""
+        self._intake.stop()
+        self.intake_node.destroy_node()
+
+    # -- data callbacks (short: decode, record, feed) --------------------------------------------
+
+    def _on_gyro(self, batch: list[bytes]) -> None:
+        """A batch of raw gyro/rate messages: decode the three fields the solver needs."""
+        now = time.monotonic()
+        topic = self.gyro_sub.topic_name
+        ends = np.cumsum([len(data) for data in batch], dtype=np.int64)
+        starts = np.concatenate((np.zeros(1, dtype=np.int64), ends[:-1]))
+        try:
+            fields = decode_imu(b"".join(batch), starts, ends, topic)
+        except BagError as exc:
+            self._stats["gyro"].decode_errors += len(batch)
+            self.intake_node.get_logger().error(f"{topic}: undecodable batch: {exc}")
+            return
+        self._stats["gyro"].arrived(now, len(batch))
+        log_ns = time.time_ns()
+        run = self.run
+        if run is None:
+            return
+        with run.lock:
+            for data, t in zip(batch, fields.stamp.tolist(), strict=True):
+                run.record(topic, data, t, log_ns)
+            try:
+                run.on_rates(fields.stamp, fields.angular_velocity_x, fields.angular_velocity_cov0)
+            except EstimationError as exc:
+                run.fail(str(exc))
+
+    def _on_tilt(self, data: bytes) -> None:
+        now = time.monotonic()
+        msg = deserialize_message(data, Imu)
+        self._stats["tilt"].arrived(now)
+        t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        q = msg.orientation
+        roll, pitch = roll_pitch_from_quaternion(q.x, q.y, q.z, q.w)
+        run = self.run
+        if run is None:
+            return
+        with run.lock:
+            run.record(self.tilt_sub.topic_name, data, t, time.time_ns())
+            try:
+                run.on_tilt(t, roll, pitch)
+            except EstimationError as exc:
+                run.fail(str(exc))
+
+    def _on_joint(self, data: bytes) -> None:
+        now = time.monotonic()
+        msg = deserialize_message(data, JointState)
+        self._stats["joint"].arrived(now)
+        if not msg.position:
+            self._stats["joint"].decode_errors += 1
+            return
+        t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        angle = float(msg.position[0])
+        self._latest_joint_angle = angle
+        run = self.run
+        if run is None:
+            return
+        with run.lock:
+            if run.freeze_stamp is not None:
+                return
+            run.record(self.joint_sub.topic_name, data, t, time.time_ns())
+            try:
+                run.on_joint(t, angle)
+            except EstimationError as exc:
+                run.fail(str(exc))
+
+    def _on_navsat(self, data: bytes) -> None:
+        msg = deserialize_message(data, NavSatFix)
+        if msg.status.status >= 0 and math.isfinite(msg.latitude) and abs(msg.latitude) <= 90.0:
+            self._navsat_latitude = math.radians(msg.latitude)
+        run = self.run
+        if run is None:
+            return
+        with run.lock:
+            if run.recorder is not None:
+                run.recorder.write(self.navsat_sub.topic_name, data, time.time_ns())
+
+
+def _taken_by_intake(_msg: object) -> None:
+    """Never called: no executor spins the intake node; StreamIntake takes its messages."""
+
+
+def one_by_one(handler: Callable[[bytes], None]) -> Callable[[list[bytes]], None]:
+    """A batch handler for a low-rate stream whose messages are handled one at a time."""
+
+    def handle(batch: list[bytes]) -> None:
+        for data in batch:
+            handler(data)
+
+    return handle

@@ -1,0 +1,142 @@
+"""The fix sequence over plain-Python ports: asyncio instead of an rclpy executor, no ROS at all.
+
+A level turntable and a gyro with white noise advance in simulated time at each tick, so a
+four-position fix takes a fraction of a second of wall time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.orchestration.ports import Phase
+from nfs_ros.orchestration.requests import validate_request
+from nfs_ros.orchestration.run import FixRun, StreamStats
+from nfs_ros.orchestration.sequence import FixSequence
+from nfs_ros.orchestration.vehicle import VehicleFix
+
+EARTH_RATE = 7.2921150e-5  # rad/s
+GYRO_HZ = 200.0
+TICK = 0.05  # s of simulated time per tick
+MOVE_TIME = 0.4  # s of simulated time per move
+
+
+class Rig:
+    """TurntablePort, StreamsPort and StatusPort over a simulated level rig."""
+
+    def __init__(self, azimuth: float, latitude: float, arw_deg_per_sqrt_h: float) -> None:
+        self.azimuth, self.latitude = azimuth, latitude
+        self.sigma = math.radians(arw_deg_per_sqrt_h) / 60.0 * math.sqrt(GYRO_HZ)
+        self.rng = np.random.default_rng(7)
+        self.t = 1000.0
+        self.theta = 0.0
+        self.run: FixRun | None = None
+        self.moves: list[float] = []
+        self.phases: list[Phase] = []
+        self._stats = {name: StreamStats() for name in ("gyro", "tilt", "joint")}
+        self._log: list[str] = []
+
+    # TurntablePort
+    def available(self) -> bool:
+        return True
+
+    def angle(self) -> float | None:
+        return self.theta
+
+    async def rotate_to(self, angle: float, timeout: float) -> float:
+        self.moves.append(angle)
+        start = self.theta
+        steps = int(MOVE_TIME / TICK)
+        for k in range(1, steps + 1):
+            self.theta = start + (angle - start) * k / steps
+            self.advance(TICK)
+            await asyncio.sleep(0)
+        return angle
+
+    # StreamsPort
+    def stats(self, name: str) -> StreamStats:
+        return self._stats[name]
+
+    def navsat_latitude(self) -> float | None:
+        return None
+
+    async def tick(self) -> None:
+        self.advance(TICK)
+        await asyncio.sleep(0)
+
+    # StatusPort
+    def report(self, phase: Phase, **_: object) -> None:
+        if not self.phases or self.phases[-1] is not phase:
+            self.phases.append(phase)
+
+    # Log
+    def info(self, message: str) -> None:
+        self._log.append(message)
+
+    def error(self, message: str) -> None:
+        self._log.append(message)
+
+    def advance(self, span: float) -> None:
+        """Samples of ``span`` s at the current angle into the run, as the streams would."""
+        n = round(span * GYRO_HZ)
+        t = self.t + np.arange(1, n + 1) / GYRO_HZ
+        truth = EARTH_RATE * math.cos(self.latitude) * math.cos(self.azimuth - self.theta)
+        rate = truth + self.sigma * self.rng.standard_normal(n)
+        self.t = float(t[-1])
+        now = time.monotonic()
+        for name, count in (("gyro", n), ("tilt", 1), ("joint", 1)):
+            self._stats[name].arrived(now, count)
+        run = self.run
+        if run is None:
+            return
+        with run.lock:
+            run.on_joint(self.t - span, self.theta)
+            run.on_rates(t, rate, np.full(n, self.sigma**2))
+            run.on_tilt(self.t, 0.0, 0.0)
+            run.on_joint(self.t, self.theta)
+
+
+def test_a_four_position_fix_runs_without_ros() -> None:
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": "four_position", "dwell_time": 3.0, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    request = validate_request("", 0.0, True, latitude, config, None)
+    run = FixRun(config, request)
+    rig.run = run
+    published: list[VehicleFix] = []
+    sequence = FixSequence(rig, rig, rig, rig)
+
+    def finish() -> None:
+        rig.run = None
+
+    outcome = asyncio.run(sequence.run(run, publish=published.append, finish=finish))
+
+    assert outcome.success, outcome.message
+    assert published and outcome.vehicle is published[0]
+    fix = published[0].fix
+    assert [round(math.degrees(a)) for a in rig.moves] == [0, 90, 180, 270, 0]  # then home
+    assert rig.theta == 0.0
+    assert rig.phases[:4] == [Phase.ROTATING, Phase.SETTLING, Phase.MEASURING, Phase.ROTATING]
+    assert rig.phases[-2:] == [Phase.SOLVING, Phase.DONE]
+    error = math.remainder(published[0].azimuth - rig.azimuth, 2 * math.pi)
+    assert abs(error) < 5.0 * math.sqrt(fix.variance), (math.degrees(error), fix.variance)
+
+
+def test_the_sequence_modules_import_no_ros() -> None:
+    code = (
+        "import sys; import nfs_ros.orchestration.sequence; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('rclpy', 'nfs_interfaces', 'sensor_msgs', 'geometry_msgs')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    assert out.strip() == "[]"
