@@ -35,6 +35,7 @@ from nfs_ros.bag.typestore import (
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve, solve_positions
 from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.core.stamps import StampError
 from nfs_ros.core.types import BUDGET_KEYS, Dwell, Fix, vehicle_azimuths
 from nfs_ros.core.units import azimuth_to_yaw_enu
 from nfs_ros.errors import BagError, ConfigError, EstimationError
@@ -204,6 +205,8 @@ def find_dwells(
     segmenter = DwellSegmenter.for_config(params)
     # Joint states with the tilt samples they cover, then the gyro in bulk: segments stay open
     # for samples until the gyro stream passes them (the segmenter's rule), so nothing is lost.
+    # Each stream in the bag's (receive) order, as live: the segmenter's stamp check drops and
+    # counts what is stamped out of order (nfs_ros/core/stamps.py).
     tilt_t: list[float] = []
     roll_l: list[float] = []
     pitch_l: list[float] = []
@@ -213,21 +216,17 @@ def find_dwells(
         assert tilt.orientation is not None
         _finite("orientation", tilt_topic, tilt.orientation)
         roll, pitch = _roll_pitch(tilt.orientation)
-        o = np.argsort(tilt.stamp, kind="stable")
-        tilt_t, roll_l, pitch_l = tilt.stamp[o].tolist(), roll[o].tolist(), pitch[o].tolist()
-    order = np.argsort(joints.stamp, kind="stable")
-    joint_stamps, angles = joints.stamp[order].tolist(), joints.position[order].tolist()
+        tilt_t, roll_l, pitch_l = tilt.stamp.tolist(), roll.tolist(), pitch.tolist()
+    joint_stamps, angles = joints.stamp.tolist(), joints.position.tolist()
     k = 0
     for t, angle in zip(joint_stamps, angles, strict=True):
         segmenter.feed_joint(t, angle)
         while k < len(tilt_t) and tilt_t[k] <= t:  # covered now: routed at once
             segmenter.feed_tilt(tilt_t[k], roll_l[k], pitch_l[k])
             k += 1
-    last_joint = joint_stamps[-1]
-    order = np.argsort(gyro.stamp, kind="stable")
-    stamps = gyro.stamp[order]
-    covered = int(np.searchsorted(stamps, last_joint, side="right"))  # later ones are dropped
-    segmenter.feed_rates(stamps[:covered], gyro.angular_velocity_x[order][:covered])
+    last_joint = segmenter.latest_joint_stamp
+    covered = gyro.stamp <= (last_joint if last_joint is not None else -math.inf)
+    segmenter.feed_rates(gyro.stamp[covered], gyro.angular_velocity_x[covered])  # later: dropped
     segmenter.close()
     return segmenter, topics
 
@@ -258,6 +257,9 @@ def replay(
     params = params if params is not None else OrchestratorConfig.from_mapping({})
     contents = read_bag(bag_path, allow_truncated=allow_truncated)
     segmenter, topics = find_dwells(contents, params)
+    refusal = segmenter.stamps.refusal()
+    if refusal:
+        raise StampError(f"{contents.path}: {refusal}; no fix")
     dwells = segmenter.dwells
     if not dwells:
         skipped = "; ".join(segmenter.skipped[:3]) or "the turntable never stood still long enough"
@@ -282,6 +284,7 @@ def replay(
     else:
         fix = solve_positions(dwells, latitude=latitude, errors=errors)
         scheme_source = "inferred from the positions"
+    fix = segmenter.stamps.apply(fix)
     azimuth, alternative = vehicle_azimuths(fix, math.radians(params.boresight_offset_deg))
     return ReplayResult(
         fix=fix,

@@ -41,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if result.warning:
         print(f"nfs replay: warning: {result.warning}", file=sys.stderr)
+    if not result.fix.reliable:
+        print(f"nfs replay: warning: unreliable fix: {result.fix.warning}", file=sys.stderr)
     data = result.to_json()
     if args.json:
         print(json.dumps(data, allow_nan=False))

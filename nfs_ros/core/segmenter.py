@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 
 from nfs_ros.core.accumulator import DwellAccumulator
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.stamps import StampCheck
 from nfs_ros.core.types import Dwell
 from nfs_ros.errors import EstimationError
 
@@ -68,6 +69,7 @@ class DwellSegmenter:
         max_pending: int = 200_000,
         arw_floor: float = 0.0,
         bias_instability_floor: float = 0.0,
+        stamp_gap: float = math.inf,
     ) -> None:
         """Start with no data.
 
@@ -79,6 +81,8 @@ class DwellSegmenter:
             max_pending: samples allowed to wait for a covering joint state.
             arw_floor: configured ARW (rad/√s), floor of each dwell's noise estimate.
             bias_instability_floor: configured bias instability (rad/s), likewise.
+            stamp_gap: s; a longer step between a stream's stamps is a gap. Samples stamped
+                before their stream's latest are dropped (nfs_ros/core/stamps.py, ``stamps``).
         """
         for name, value in (("settle_time", settle_time), ("tolerance", tolerance)):
             if not (math.isfinite(value) and value >= 0.0):
@@ -97,6 +101,7 @@ class DwellSegmenter:
         self._dwells: list[Dwell] = []
         self._skipped: list[str] = []
         self._closed = False
+        self.stamps = StampCheck(stamp_gap)
 
     @classmethod
     def for_config(cls, config: OrchestratorConfig) -> DwellSegmenter:
@@ -108,6 +113,7 @@ class DwellSegmenter:
             min_dwell=config.min_dwell,
             arw_floor=errors.arw,
             bias_instability_floor=errors.bias_instability,
+            stamp_gap=config.stream_timeout,
         )
 
     # -- input ------------------------------------------------------------------------------
@@ -118,10 +124,8 @@ class DwellSegmenter:
             raise SegmentationError("joint state fed after close()")
         if not (math.isfinite(t) and math.isfinite(angle)):
             raise SegmentationError(f"non-finite joint state t={t!r} angle={angle!r}")
-        if self._latest_joint is not None and t < self._latest_joint:
-            raise SegmentationError(
-                f"joint states out of order: {t:.6f} s after {self._latest_joint:.6f} s"
-            )
+        if not self.stamps.joint.keep_one(t):
+            return
         current = self._segments[-1] if self._segments else None
         if current is not None and not current.closed:
             if abs(angle - current.angle) <= self.tolerance:
@@ -136,7 +140,9 @@ class DwellSegmenter:
         self._finalize_ready()
 
     def feed_rate(self, t: float, rate: float) -> None:
-        """One gyro sample (stamp s, rate rad/s), in stamp order."""
+        """One gyro sample (stamp s, rate rad/s), in arrival order."""
+        if not self.stamps.gyro.keep_one(t):
+            return
         self._latest_rate = max(self._latest_rate, t)
         if self._latest_joint is not None and t <= self._latest_joint:
             self._route_rate(t, rate)
@@ -146,11 +152,14 @@ class DwellSegmenter:
         self._finalize_ready()
 
     def feed_rates(self, t: ArrayLike, rate: ArrayLike) -> None:
-        """Many gyro samples in stamp order (replay): routed in bulk where joints cover them."""
+        """Many gyro samples in arrival order: routed in bulk where joints cover them."""
         ts = np.asarray(t, dtype=float).ravel()
         rs = np.asarray(rate, dtype=float).ravel()
         if ts.shape != rs.shape:
             raise ValueError("t and rate must have the same length")
+        keep = self.stamps.gyro.keep(ts)
+        if not keep.all():
+            ts, rs = ts[keep], rs[keep]
         if ts.size == 0:
             return
         covered = 0
@@ -169,7 +178,9 @@ class DwellSegmenter:
         self._finalize_ready()
 
     def feed_tilt(self, t: float, roll: float, pitch: float) -> None:
-        """One inclinometer sample (stamp s, roll and pitch rad), in stamp order."""
+        """One inclinometer sample (stamp s, roll and pitch rad), in arrival order."""
+        if not self.stamps.tilt.keep_one(t):
+            return
         self._latest_tilt = t if self._latest_tilt is None else max(self._latest_tilt, t)
         if self._latest_joint is not None and t <= self._latest_joint:
             self._route_tilt(t, roll, pitch)
