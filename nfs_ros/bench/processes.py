@@ -213,6 +213,7 @@ class Bringup:
         overrides: dict[str, dict[str, Any]] | None = None,
         name: str = "bringup",
     ) -> None:
+        workdir.mkdir(parents=True, exist_ok=True)
         nodes = {key: dict(values) for key, values in FAST_SIM.items()}
         nodes["orchestrator"]["bag_dir"] = str(workdir / "bags")
         for key, values in (overrides or {}).items():

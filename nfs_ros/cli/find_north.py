@@ -171,12 +171,16 @@ class FixClient:
     def watchdog(self, endpoint_ready: Callable[[], bool], endpoint: str) -> Callable[[], str]:
         """A ``server_gone`` check for a request sent now."""
         sent = time.monotonic()
+        node_seen = False  # node names come later than the endpoints on a fresh graph
 
         def gone() -> str:
+            nonlocal node_seen
             if not endpoint_ready():
                 return f"the orchestrator went away mid-fix: its {endpoint} left the graph"
-            if not self.server_node_present():
+            present = self.server_node_present()
+            if node_seen and not present:
                 return f"the orchestrator went away mid-fix: node {SERVER_NODE} left the graph"
+            node_seen = node_seen or present
             silent = time.monotonic() - max(self.last_status, sent)
             if silent > SERVER_SILENCE:
                 return (

@@ -1,8 +1,8 @@
 """Stamps out of order, reversed or with gaps: flagged or refused, the same rule live and replay.
 
-The bags are damaged copies of a committed good bag (bag_surgery.py): a gyro block stamped 5 s
-back, joint states out of order, time reversed. Each must either say `reliable: false` with the
-reason (JSON and stderr) or refuse with one line; none may replay silently as before.
+The bags are damaged copies of a committed good bag (nfs_ros/bench/bag_damage.py): a gyro block
+stamped 5 s back, joint states out of order, time reversed. Each must either say `reliable:
+false` with the reason (JSON and stderr) or refuse with one line; none may replay silently.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bag_surgery import copy_bag
 
+from nfs_ros.bench.bag_damage import copy_bag
 from nfs_ros.cli.main import main
 from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.core.stamps import StampCheck, StreamStamps

@@ -33,14 +33,28 @@ def with_stamp(data: bytes, stamp_ns: int) -> bytes:
 Edit = Callable[[str, int, int, int], tuple[int, int]]
 
 
-def copy_bag(source: Path, target: Path, edit: Edit, topics: tuple[str, ...]) -> None:
-    """Copy ``source`` to ``target``, passing the messages of ``topics`` through ``edit``."""
+def copy_bag(
+    source: Path,
+    target: Path,
+    edit: Edit,
+    topics: tuple[str, ...],
+    only: tuple[str, ...] | None = None,
+) -> None:
+    """Copy ``source`` to ``target``, passing the messages of ``topics`` through ``edit``
+    (and keeping only the topics ending in one of ``only``, when given)."""
     info, messages = read_raw(source)
     counts: dict[str, int] = {}
+
+    def kept(topic: str) -> bool:
+        return only is None or any(topic.endswith(suffix) for suffix in only)
+
     with BagRecorder(target, flush_period=0.0) as bag:
         for entry in info.values():
-            bag.add_topic(entry.name, entry.msgtype, qos=list(entry.qos))
+            if kept(entry.name):
+                bag.add_topic(entry.name, entry.msgtype, qos=list(entry.qos))
         for log_ns, topic, data in messages:
+            if not kept(topic):
+                continue
             if any(topic.endswith(suffix) for suffix in topics):
                 index = counts.get(topic, 0)
                 counts[topic] = index + 1
