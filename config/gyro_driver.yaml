@@ -1,5 +1,7 @@
 # gyro_driver: KVH DSP-1760 fiber-optic gyro on a serial port -> gyro/rate (sensor_msgs/Imu).
-gyro_driver:
+# Keyed /**/gyro_driver: rcl applies it to the node in any namespace (a bare 'gyro_driver:'
+# would apply to /gyro_driver only).
+/**/gyro_driver:
   ros__parameters:
     port: /dev/ttyUSB0          # read-only. Device path, pty, or pyserial URL (socket://host:port, loop://)
     baud: 921600                # read-only. Line rate; the DSP-1760's RS-422 default

@@ -1,5 +1,7 @@
 # inclinometer_driver: Jewell DMH dual-axis inclinometer -> inclinometer/tilt (sensor_msgs/Imu).
-inclinometer_driver:
+# Keyed /**/inclinometer_driver: rcl applies it to the node in any namespace (a bare 'inclinometer_driver:'
+# would apply to /inclinometer_driver only).
+/**/inclinometer_driver:
   ros__parameters:
     port: /dev/ttyUSB1          # read-only. Device path, pty, or pyserial URL
     baud: 115200                # read-only. Line rate (the DMH's baud is set by command 0x0B)

@@ -1,8 +1,10 @@
-# The orchestrator's parameters (CONTRACT.md section 4), with their defaults and ranges.
-# The same file serves the node (./nfs bringup --params FILE, or a launch file) and
-# `./nfs replay BAG --params FILE`. Uncertainties are 1 sigma.
+# The orchestrator's parameters (docs/contract.md section 4), with their defaults and ranges.
+# The same file serves the node (./nfs bringup --params FILE, or the launch file's
+# orchestrator_params_file) and `./nfs replay BAG --params FILE`. Uncertainties are 1 sigma.
+# Keyed /**/orchestrator: rcl applies it to the node in any namespace (a bare
+# 'orchestrator:' would apply to /orchestrator only).
 # Written by tools/write_orchestrator_yaml.py from nfs_ros/core/config.py.
-orchestrator:
+/**/orchestrator:
   ros__parameters:
     # latitude in deg (NaN: use the NavSatFix topic 'fix') (range -90 to 90)
     latitude_deg: .nan

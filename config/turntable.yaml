@@ -1,5 +1,7 @@
 # turntable: Zaber ASCII rotary stage -> turntable/joint_states, service turntable/rotate.
-turntable:
+# Keyed /**/turntable: rcl applies it to the node in any namespace (a bare 'turntable:'
+# would apply to /turntable only).
+/**/turntable:
   ros__parameters:
     port: /dev/ttyUSB2          # read-only. Device path, pty, or pyserial URL
     baud: 115200                # read-only. Zaber ASCII default line rate

@@ -1,57 +1,66 @@
 """Bring up nfs_ros on a full ROS 2 Jazzy install: `ros2 launch nfs_ros bringup.launch.py`.
 
-Thin and declarative: the same four executables and YAML files that `./nfs bringup` uses (there
-they run in one process). The drivers are lifecycle nodes that configure and activate themselves
-(parameter `autostart`, default true); set it false to drive them with a lifecycle manager.
-Arguments: namespace (default nfs), params_file (extra YAML, applied to every node after the
-package's own files).
+Thin and declarative: the four node executables as lifecycle nodes in one namespace, each with
+its own parameter file (the package's config/<node>.yaml unless overridden), the drivers
+respawned if their process exits. Every node configures and activates itself unless launched
+with autostart:=false (then a lifecycle manager drives them; README "Use it in your robot").
+
+Arguments:
+    namespace: of every node (default nfs).
+    autostart: configure and activate at start-up (default true).
+    <node>_params_file: the parameter file of that node (default: the package's own),
+        e.g. orchestrator_params_file:=/etc/robot/nfs_orchestrator.yaml.
 """
 
 from pathlib import Path
-from typing import Any
 
-import yaml
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode
 
-# executable -> the package's parameter file for it (config/<name>.yaml)
-NODES = ("gyro_driver", "inclinometer_driver", "turntable", "orchestrator")
-
-
-def node_parameters(path: Path, name: str) -> dict[str, Any]:
-    """The node's section of a package YAML (`/**` first, then the node name), as a dict:
-    rcl matches a file's keys against the namespaced name, which a bare node name would miss."""
-    document = yaml.safe_load(path.read_text()) or {}
-    values: dict[str, Any] = {}
-    for key in ("/**", name):
-        values.update((document.get(key) or {}).get("ros__parameters") or {})
-    return values
+PACKAGE = "nfs_ros"
+# executable (= node name) -> respawn: a driver whose process dies (a USB port gone) comes back
+NODES = {
+    "gyro_driver": True,
+    "inclinometer_driver": True,
+    "turntable": True,
+    "orchestrator": False,
+}
+RESPAWN_DELAY = 2.0  # s between a driver's exit and its restart
 
 
 def generate_launch_description() -> LaunchDescription:
-    share = Path(get_package_share_directory("nfs_ros"))
+    config = Path(get_package_share_directory(PACKAGE)) / "config"
     namespace = LaunchConfiguration("namespace")
-    extra = LaunchConfiguration("params_file")
-    arguments = [
+    autostart = LaunchConfiguration("autostart")
+    actions: list = [
         DeclareLaunchArgument("namespace", default_value="nfs", description="of every node"),
         DeclareLaunchArgument(
-            "params_file",
-            default_value=str(share / "config" / "orchestrator.yaml"),
-            description="extra parameter YAML applied after the package's own",
+            "autostart",
+            default_value="true",
+            description="configure and activate at start-up (false: a lifecycle manager does)",
         ),
     ]
-    nodes = [
-        Node(
-            package="nfs_ros",
-            executable=name,
-            name=name,
-            namespace=namespace,
-            parameters=[node_parameters(share / "config" / f"{name}.yaml", name), extra],
-            output="screen",
+    for name, respawn in NODES.items():
+        actions.append(
+            DeclareLaunchArgument(
+                f"{name}_params_file",
+                default_value=str(config / f"{name}.yaml"),
+                description=f"parameter file of {name} (keyed /**/{name})",
+            )
         )
-        for name in NODES
-    ]
-    return LaunchDescription([*arguments, *nodes])
+        actions.append(
+            LifecycleNode(
+                package=PACKAGE,
+                executable=name,
+                name=name,
+                namespace=namespace,
+                parameters=[LaunchConfiguration(f"{name}_params_file"), {"autostart": autostart}],
+                respawn=respawn,
+                respawn_delay=RESPAWN_DELAY if respawn else None,
+                output="screen",
+            )
+        )
+    return LaunchDescription(actions)

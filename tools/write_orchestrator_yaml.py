@@ -12,9 +12,11 @@ from pathlib import Path
 from nfs_ros.core.config import NODE_NAME, ORCHESTRATOR_PARAMS, ParamSpec
 
 HEADER = """\
-# The orchestrator's parameters (CONTRACT.md section 4), with their defaults and ranges.
-# The same file serves the node (./nfs bringup --params FILE, or a launch file) and
-# `./nfs replay BAG --params FILE`. Uncertainties are 1 sigma.
+# The orchestrator's parameters (docs/contract.md section 4), with their defaults and ranges.
+# The same file serves the node (./nfs bringup --params FILE, or the launch file's
+# orchestrator_params_file) and `./nfs replay BAG --params FILE`. Uncertainties are 1 sigma.
+# Keyed /**/orchestrator: rcl applies it to the node in any namespace (a bare
+# 'orchestrator:' would apply to /orchestrator only).
 # Written by tools/write_orchestrator_yaml.py from nfs_ros/core/config.py.
 """
 
@@ -40,7 +42,7 @@ def render() -> str:
     groups: dict[str, list[ParamSpec]] = {}
     for spec in ORCHESTRATOR_PARAMS:
         groups.setdefault(spec.name.rpartition(".")[0], []).append(spec)
-    lines = [HEADER.rstrip("\n"), f"{NODE_NAME}:", "  ros__parameters:"]
+    lines = [HEADER.rstrip("\n"), f"/**/{NODE_NAME}:", "  ros__parameters:"]
     for group, specs in groups.items():
         indent = "    "
         if group:

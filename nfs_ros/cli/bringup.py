@@ -26,10 +26,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=[],
         metavar="FILE",
-        help="ROS parameter YAML (repeatable; later files win; default: config/*.yaml)",
+        help="ROS parameter YAML keyed /**/NODE (repeatable; later files win; read by rcl "
+        "after the package's config/<node>.yaml files)",
     )
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID to use")
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="unknown keys in a parameter file are errors (default: warnings)",
+    )
     parser.add_argument(
         "--nodes",
         default=",".join(ALL_NODES),
@@ -39,16 +45,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     files = default_params_files(args.sim) + list(args.params)
-    context = init_context(args.domain_id)
-    system = NorthFinderSystem(
-        SystemOptions(
-            sim=args.sim,
-            params_files=files,
-            namespace=args.namespace,
-            nodes=tuple(name.strip() for name in args.nodes.split(",") if name.strip()),
-        ),
-        context=context,
+    options = SystemOptions(
+        sim=args.sim,
+        params_files=files,
+        namespace=args.namespace,
+        nodes=tuple(name.strip() for name in args.nodes.split(",") if name.strip()),
+        strict=args.strict,
     )
+    context = init_context(args.domain_id)
+    try:
+        system = NorthFinderSystem(options, context=context)
+    except BaseException:
+        context.try_shutdown()
+        raise
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--params", type=Path, help="orchestrator parameter YAML (the node's own file)"
     )
+    parser.add_argument(
+        "--strict", action="store_true", help="unknown keys in --params are errors"
+    )
     parser.add_argument("--latitude", type=float, metavar="DEG", help="latitude override, deg")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument(
@@ -30,9 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Replay and print; NfsError subclasses end as one stderr line (nfs_ros/cli/main.py)."""
     from nfs_ros.bag.replay import replay
-    from nfs_ros.core.config import load_orchestrator_params
+    from nfs_ros.params.files import load_orchestrator_config
 
-    params = load_orchestrator_params(args.params)
+    params = load_orchestrator_config(args.params, strict=args.strict)
     result = replay(
         args.bag,
         params=params,

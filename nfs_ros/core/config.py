@@ -21,7 +21,8 @@ NODE_NAME = "orchestrator"
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One ROS parameter: name (dotted), default, inclusive range (None: open), description."""
+    """One ROS parameter: name (dotted), default, inclusive range (None: open), description;
+    the type is the default's; ``choices`` the values a string may take (empty: any)."""
 
     name: str
     default: float | int | bool | str
@@ -29,6 +30,7 @@ class ParamSpec:
     low: float | None = None
     high: float | None = None
     read_only: bool = False
+    choices: tuple[str, ...] = ()
 
 
 NAN = math.nan
@@ -67,7 +69,9 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         360.0,
     ),
     # -- the sequence
-    ParamSpec("scheme", "four_position", f"default scheme: {', '.join(SCHEMES)}"),
+    ParamSpec(
+        "scheme", "four_position", f"default scheme: {', '.join(SCHEMES)}", choices=SCHEMES
+    ),
     ParamSpec("dwell_time", 30.0, "measuring time per main position, s", 0.5, 3600.0),
     ParamSpec("settle_time", 2.0, "wait after a move before samples count, s", 0.0, 600.0),
     ParamSpec("resolve_quadrant", True, "two-position schemes: add a short 90 deg position"),

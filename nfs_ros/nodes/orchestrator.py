@@ -8,6 +8,7 @@ publishers (orchestration/outputs.py), the bag (orchestration/recording.py) and 
 
 from __future__ import annotations
 
+import sys
 import threading
 from typing import Any
 
@@ -42,6 +43,7 @@ from nfs_ros.orchestration.sequence import FixSequence, never
 from nfs_ros.orchestration.streams import StreamInputs
 from nfs_ros.orchestration.turntable import RotateClient, Ticker
 from nfs_ros.orchestration.vehicle import VehicleFix
+from nfs_ros.params.files import node_main_argv
 
 DIAGNOSTICS_PERIOD = 1.0  # s
 BUSY = "busy: a fix is already in progress"
@@ -261,7 +263,8 @@ class Orchestrator(Node):
 
 def main(args: list[str] | None = None) -> None:
     """`ros2 run nfs_ros orchestrator`."""
-    rclpy.init(args=args)
+    # its --params-file files checked for this node first: a bad value is one line, not a trace
+    rclpy.init(args=node_main_argv(sys.argv if args is None else args, "orchestrator"))
     node = Orchestrator()
     # Every callback is short or a coroutine (the sequence awaits), so one thread serves them;
     # the 1 kHz streams have their own intake thread.

@@ -12,6 +12,7 @@ import gc
 import math
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -25,6 +26,7 @@ from rclpy.parameter import Parameter
 from nfs_ros.errors import ConfigError, NfsError, TransportError
 from nfs_ros.nodes.diagnostics import ERROR, OK, DeviceDiagnostics
 from nfs_ros.nodes.qos import STREAM_QOS
+from nfs_ros.params.files import node_main_argv
 from nfs_ros.transport.serial_port import LinkState, SerialConfig, SerialTransport
 
 
@@ -307,7 +309,8 @@ class SerialDriverNode(LifecycleNode):
 
 def run_node(node_cls: Callable[[], SerialDriverNode], args: Sequence[str] | None = None) -> int:
     """The main() of a driver: init, build, autostart, spin, clean up (Jazzy style)."""
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    argv = list(args) if args is not None else sys.argv
+    rclpy.init(args=node_main_argv(argv, Path(argv[0]).name) if argv else argv)
     node = None
     code = 0
     try:

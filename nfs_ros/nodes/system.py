@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import sys
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -16,18 +17,20 @@ from typing import Any
 
 import rclpy
 from rclpy.context import Context
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import NavSatFix, NavSatStatus
 
-from nfs_ros.core.config import load_params_file
 from nfs_ros.errors import ConfigError, DeviceError
 from nfs_ros.nodes.gyro_driver import GyroDriver
 from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
 from nfs_ros.nodes.orchestrator import Orchestrator
 from nfs_ros.nodes.serial_driver import SerialDriverNode
 from nfs_ros.nodes.turntable import Turntable
+from nfs_ros.params.files import CheckedFiles, check_files, node_fqn
+from nfs_ros.params.specs import NODE_PARAMS
 from nfs_ros.resources import config_dir
 
 DRIVER_NODES = ("gyro_driver", "inclinometer_driver", "turntable")
@@ -44,16 +47,19 @@ def default_params_files(sim: bool) -> list[Path]:
     return [config / name for name in names if (config / name).exists()]
 
 
-def node_parameters(files: list[Path], node_name: str) -> dict[str, Any]:
-    """The merged dotted parameters of one node across files (later files win)."""
-    merged: dict[str, Any] = {}
-    for path in files:
-        try:
-            merged.update(load_params_file(path, node_name))
-        except ConfigError as exc:
-            if "no '" not in str(exc):  # a file without this node's section is fine
-                raise
-    return merged
+def check_params_files(
+    files: list[Path], namespace: str, nodes: tuple[str, ...], *, sim: bool, strict: bool = False
+) -> CheckedFiles:
+    """The files checked against the nodes that will read them (nfs_ros/params/files.py).
+
+    Raises:
+        ConfigError: a problem in a file (one line each), or an unknown node name.
+    """
+    unknown = set(nodes) - set(ALL_NODES)
+    if unknown:
+        raise ConfigError(f"unknown node(s) {sorted(unknown)}; known: {', '.join(ALL_NODES)}")
+    specs = {node_fqn(namespace, name): NODE_PARAMS[name] for name in nodes}
+    return check_files(files, specs, strict=strict, accept_prefixes=("sim.",) if sim else ())
 
 
 def as_overrides(values: Mapping[str, Any]) -> list[Parameter]:
@@ -69,6 +75,7 @@ class SystemOptions:
         params_files: ROS parameter YAML files (node-name or ``/**`` keys); later files win.
         namespace: of every node (topics are relative, so it prefixes them all).
         overrides: per node name, parameters that win over the files (tests, demo).
+        strict: unknown keys in the files are errors, not warnings.
         sim_navsat: with ``sim``, publish the simulated site's latitude on ``fix`` at 1 Hz.
         nodes: which of ALL_NODES to run here (others may run in other processes).
     """
@@ -79,6 +86,7 @@ class SystemOptions:
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     sim_navsat: bool = True
     nodes: tuple[str, ...] = ALL_NODES
+    strict: bool = False
 
 
 class NorthFinderSystem:
@@ -88,46 +96,60 @@ class NorthFinderSystem:
         self.options = options
         self.context = context
         files = list(options.params_files) or default_params_files(options.sim)
+        # rcl reads the files, as with `ros2 launch`: --params-file per node (cli_args), after
+        # the check that turns a bad value into one line instead of a declare_parameter trace
+        checked = check_params_files(
+            files, options.namespace, options.nodes, sim=options.sim, strict=options.strict
+        )
+        for warning in checked.warnings:
+            print(f"nfs: warning: {warning}", file=sys.stderr)
+        self.params_files = checked.paths
         self.rig: Any = None
         self._navsat_node: Node | None = None
         self._executor: MultiThreadedExecutor | None = None
         self._thread: threading.Thread | None = None
-        params = {name: node_parameters(files, name) for name in (*DRIVER_NODES, "orchestrator")}
-        for name, values in options.overrides.items():
-            params.setdefault(name, {}).update(values)
+        overrides: dict[str, dict[str, Any]] = {
+            name: dict(values) for name, values in options.overrides.items()
+        }
         if options.sim:
             from nfs_ros.sim.rig import SimRig
             from nfs_ros.sim.world import SimParams
 
-            sim_values: dict[str, Any] = {}
-            for path in files:
-                sim_values.update(
-                    {k: v for k, v in _all_parameters(path).items() if k.startswith("sim.")}
-                )
+            sim_values = {
+                key: value
+                for values in checked.values.values()
+                for key, value in values.items()
+                if key.startswith("sim.")
+            }
             sim_values.update(options.overrides.get("sim", {}))
             self.rig = SimRig(SimParams.from_parameters(sim_values))
             for name, port in self.rig.ports().items():
-                params.setdefault(name, {})["port"] = port
-        self.params = params
-        unknown = set(options.nodes) - set(ALL_NODES)
-        if unknown:
-            raise ConfigError(f"unknown node(s) {sorted(unknown)}; known: {', '.join(ALL_NODES)}")
-        kwargs: dict[str, Any] = {"namespace": options.namespace, "context": context}
+                overrides.setdefault(name, {})["port"] = port
+        kwargs: dict[str, Any] = {
+            "namespace": options.namespace,
+            "context": context,
+            "cli_args": checked.ros_args(),
+        }
         classes = {
             "gyro_driver": GyroDriver,
             "inclinometer_driver": InclinometerDriver,
             "turntable": Turntable,
         }
-        self.drivers: list[SerialDriverNode] = [
-            classes[name](parameter_overrides=as_overrides(params[name]), **kwargs)
-            for name in DRIVER_NODES
-            if name in options.nodes
-        ]
-        self.orchestrator: Orchestrator | None = (
-            Orchestrator(parameter_overrides=as_overrides(params["orchestrator"]), **kwargs)
-            if "orchestrator" in options.nodes
-            else None
-        )
+        try:
+            self.drivers: list[SerialDriverNode] = [
+                classes[name](parameter_overrides=as_overrides(overrides.get(name, {})), **kwargs)
+                for name in DRIVER_NODES
+                if name in options.nodes
+            ]
+            self.orchestrator: Orchestrator | None = (
+                Orchestrator(
+                    parameter_overrides=as_overrides(overrides.get("orchestrator", {})), **kwargs
+                )
+                if "orchestrator" in options.nodes
+                else None
+            )
+        except ParameterException as exc:  # what the check above did not foresee
+            raise ConfigError(f"parameters refused by a node: {exc}") from None
 
     @property
     def nodes(self) -> list[Node]:
@@ -226,23 +248,6 @@ class NorthFinderSystem:
         config = self.orchestrator.config if self.orchestrator is not None else None
         boresight = float(config.boresight_offset_deg) if config is not None else 0.0
         return (float(self.rig.params.azimuth_deg) + boresight) % 360.0
-
-
-def _all_parameters(path: Path) -> dict[str, Any]:
-    """Every ros__parameters entry of a file, dotted, whatever the node key."""
-    import yaml
-
-    from nfs_ros.core.config import flatten
-
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"cannot read {path}: {exc}") from exc
-    values: dict[str, Any] = {}
-    for section in (document or {}).values():
-        if isinstance(section, Mapping) and isinstance(section.get("ros__parameters"), Mapping):
-            values.update(flatten(section["ros__parameters"]))
-    return values
 
 
 def init_context(domain_id: int | None = None) -> Context:

@@ -39,7 +39,7 @@ def test_shipped_config_keeps_every_comment_and_line(tmp_path: Path) -> None:
     assert "arw_deg_per_sqrt_h: 0.0123456  # fit ±1 %" in after
     load_orchestrator_params(params)  # the node accepts it
     assert load_params_file(params, "orchestrator")["gyro.arw_deg_per_sqrt_h"] == 0.0123456
-    gyro = yaml.safe_load(after)["orchestrator"]["ros__parameters"]["gyro"]
+    gyro = yaml.safe_load(after)["/**/orchestrator"]["ros__parameters"]["gyro"]
     assert gyro["arw_deg_per_sqrt_h"] == 0.0123456 and gyro["bias_instability_deg_per_h"] == 0.0
 
 

@@ -27,7 +27,8 @@ CONFIG = Path(__file__).resolve().parents[2] / "config"
     ],
 )
 def test_yaml_keys_match_declared_parameters(ros_context: Any, name: str, cls: Any) -> None:
-    params = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())[name]["ros__parameters"]
+    document = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())
+    params = document[f"/**/{name}"]["ros__parameters"]
     node = cls(context=ros_context)
     try:
         builtin = {"use_sim_time", "start_type_description_service"}
