@@ -6,8 +6,10 @@
 # Written by tools/write_orchestrator_yaml.py from nfs_ros/core/config.py.
 /**/orchestrator:
   ros__parameters:
-    # latitude in deg (NaN: use the NavSatFix topic 'fix') (range -90 to 90)
+    # latitude in deg (NaN: from the NavSatFix topic) (range -90 to 90)
     latitude_deg: .nan
+    # sensor_msgs/NavSatFix topic giving the latitude when latitude_deg is NaN (read-only)
+    navsat_topic: /fix
     # 1-sigma error of the latitude used, deg (range 0 to 10)
     latitude_sigma_deg: 0.01
     # vehicle axis azimuth minus sensitive-axis azimuth at theta=0, deg (range -360 to 360)

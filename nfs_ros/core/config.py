@@ -37,8 +37,13 @@ NAN = math.nan
 
 ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
     # -- the error model (CONTRACT.md section 4); each a 1-sigma value where an uncertainty
+    ParamSpec("latitude_deg", NAN, "latitude in deg (NaN: from the NavSatFix topic)", -90.0, 90.0),
+    # absolute by default: where nmea_navsat_driver and most GNSS drivers publish
     ParamSpec(
-        "latitude_deg", NAN, "latitude in deg (NaN: use the NavSatFix topic 'fix')", -90.0, 90.0
+        "navsat_topic",
+        "/fix",
+        "sensor_msgs/NavSatFix topic giving the latitude when latitude_deg is NaN",
+        read_only=True,
     ),
     ParamSpec("latitude_sigma_deg", 0.01, "1-sigma error of the latitude used, deg", 0.0, 10.0),
     ParamSpec("gyro.arw_deg_per_sqrt_h", 0.012, "gyro angle random walk, deg/sqrt(h)", 0.0, 10.0),
@@ -69,9 +74,7 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         360.0,
     ),
     # -- the sequence
-    ParamSpec(
-        "scheme", "four_position", f"default scheme: {', '.join(SCHEMES)}", choices=SCHEMES
-    ),
+    ParamSpec("scheme", "four_position", f"default scheme: {', '.join(SCHEMES)}", choices=SCHEMES),
     ParamSpec("dwell_time", 30.0, "measuring time per main position, s", 0.5, 3600.0),
     ParamSpec("settle_time", 2.0, "wait after a move before samples count, s", 0.0, 600.0),
     ParamSpec("resolve_quadrant", True, "two-position schemes: add a short 90 deg position"),
@@ -156,6 +159,7 @@ class OrchestratorConfig:
     """The orchestrator's parameters, validated, in the units of their names."""
 
     latitude_deg: float
+    navsat_topic: str
     latitude_sigma_deg: float
     arw_deg_per_sqrt_h: float
     bias_instability_deg_per_h: float

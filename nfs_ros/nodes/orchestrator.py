@@ -78,7 +78,7 @@ class Orchestrator(Node):
 
         control_group = ReentrantCallbackGroup()
         ticker = Ticker(self, control_group)
-        self.streams = StreamInputs(self, ticker.tick)
+        self.streams = StreamInputs(self, ticker.tick, navsat_topic=self.config.navsat_topic)
         self.streams.start()
         self.outputs = FixOutputs(self, control_group)
         turntable = RotateClient(self, control_group, ticker, self.streams.latest_joint_angle)

@@ -186,9 +186,13 @@ class NorthFinderSystem:
             self._executor.spin()
 
     def _make_navsat_node(self) -> Node:
-        """A stand-in GNSS receiver: the simulated site's latitude on `fix` at 1 Hz."""
+        """A stand-in GNSS receiver: the simulated site's latitude at 1 Hz, on the orchestrator's
+        ``navsat_topic`` (default ``/fix``, where a GNSS driver publishes)."""
         node = Node("sim_gnss", namespace=self.options.namespace, context=self.context)
-        publisher = node.create_publisher(NavSatFix, "fix", 10)
+        topic = (
+            self.orchestrator.config.navsat_topic if self.orchestrator is not None else "/fix"
+        )
+        publisher = node.create_publisher(NavSatFix, topic, 10)
         latitude = float(self.rig.params.latitude_deg)
 
         def publish() -> None:

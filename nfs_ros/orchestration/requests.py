@@ -12,9 +12,9 @@ from nfs_ros.errors import ConfigError
 
 NO_LATITUDE = (
     "no latitude: set parameter latitude_deg, pass use_latitude and latitude, "
-    "or publish sensor_msgs/NavSatFix on 'fix'"
+    "or publish sensor_msgs/NavSatFix on the topic of parameter navsat_topic (default /fix)"
 )
-NAVSAT_SOURCE = "NavSatFix topic 'fix'"
+NAVSAT_SOURCE = "the NavSatFix topic (parameter navsat_topic)"
 
 
 @dataclass(frozen=True)

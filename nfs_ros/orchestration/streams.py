@@ -40,7 +40,9 @@ class StreamInputs:
     bringup's) costs far more than one over these subscriptions (intake.py).
     """
 
-    def __init__(self, node: Node, tick: Callable[[], Awaitable[None]]) -> None:
+    def __init__(
+        self, node: Node, tick: Callable[[], Awaitable[None]], *, navsat_topic: str = "/fix"
+    ) -> None:
         self._tick = tick
         self.intake_node = Node(
             f"{node.get_name()}_intake",
@@ -58,7 +60,8 @@ class StreamInputs:
         self.joint_sub = intake.create_subscription(
             JointState, "turntable/joint_states", noop, STREAM_QOS, raw=True
         )
-        self.navsat_sub = intake.create_subscription(NavSatFix, "fix", noop, 10, raw=True)
+        # parameter navsat_topic: absolute by default, where GNSS drivers publish
+        self.navsat_sub = intake.create_subscription(NavSatFix, navsat_topic, noop, 10, raw=True)
         #: the fix in progress, fed by the callbacks; set and cleared by the node
         self.run: FixRun | None = None
         self._stats = {name: StreamStats() for name in STREAM_NAMES}

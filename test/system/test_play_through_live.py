@@ -39,6 +39,9 @@ def test_played_bag_gives_the_fix_within_its_uncertainty(
         "passive_idle_time": 1.0,
         "record": False,
         "settle_time": float(truth["settle_time"]),
+        # the committed bags carry their NavSatFix as `fix` in the recorder's namespace
+        # (/nfs/fix, /fix), from before navsat_topic's default became the absolute /fix
+        "navsat_topic": "fix",
     }
     orchestrator = Orchestrator(
         namespace=namespace or "/",
