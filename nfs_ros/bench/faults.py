@@ -311,7 +311,7 @@ class FaultBench:
                 self.add(group, f"replay: {name}", ok, detail)
         duplicate = self.work / "duplicate.yaml"
         duplicate.write_text(
-            "orchestrator:\n  ros__parameters:\n    dwell_time: 5.0\n    dwell_time: 7.0\n"
+            "/**/orchestrator:\n  ros__parameters:\n    dwell_time: 5.0\n    dwell_time: 7.0\n"
         )
         finished = run_nfs(["replay", str(bag), "--params", str(duplicate)], self.work, "dup")
         ok, detail = refused(finished, why="dwell_time")

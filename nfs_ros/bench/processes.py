@@ -48,8 +48,12 @@ def nfs_command(*args: str) -> list[str]:
 
 
 def write_params(path: Path, nodes: dict[str, dict[str, Any]]) -> Path:
-    """A ROS parameter file: one ``node: ros__parameters:`` section per entry."""
-    document = {name: {"ros__parameters": nested(values)} for name, values in nodes.items()}
+    """A ROS parameter file: one ``/**/node: ros__parameters:`` section per entry (a key that
+    starts with ``/`` as given): rcl applies ``/**/node`` to the node in any namespace."""
+    document = {
+        name if name.startswith("/") else f"/**/{name}": {"ros__parameters": nested(values)}
+        for name, values in nodes.items()
+    }
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path
 
