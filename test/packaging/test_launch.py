@@ -78,3 +78,26 @@ def test_name_matching_is_rclpys() -> None:
     assert not name_matches("/*/orchestrator", "/a/nfs/orchestrator")
     assert not name_matches("orchestrator", "/nfs/orchestrator")  # '/orchestrator' only
     assert not name_matches("/**/orchestrator", "/nfs/orchestrator_intake")
+
+
+def test_readme_lifecycle_manager_manages_only_lifecycle_nodes() -> None:
+    """nav2_lifecycle_manager fails its whole start-up on a node without lifecycle services."""
+    import re as regex
+
+    from rclpy.lifecycle import LifecycleNode
+
+    from nfs_ros.nodes.gyro_driver import GyroDriver
+    from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
+    from nfs_ros.nodes.orchestrator import Orchestrator
+    from nfs_ros.nodes.turntable import Turntable
+
+    classes = {"gyro_driver": GyroDriver, "inclinometer_driver": InclinometerDriver,
+               "turntable": Turntable, "orchestrator": Orchestrator}  # fmt: skip
+    readme = (ROOT / "README.md").read_text()
+    block = regex.search(r"```yaml\n(lifecycle_manager_nfs:.*?)```", readme, flags=regex.S)
+    assert block is not None
+    settings = yaml.safe_load(block.group(1))["lifecycle_manager_nfs"]["ros__parameters"]
+    assert settings["bond_timeout"] == 0.0  # our nodes offer no nav2 bond
+    assert settings["node_names"]
+    for name in settings["node_names"]:
+        assert issubclass(classes[name], LifecycleNode), name
