@@ -28,3 +28,6 @@
         settle_time: 0.2                  # s the controller stays BUSY after arriving
         min_angle_deg: -360.0             # the controller refuses targets outside these
         max_angle_deg: 360.0
+        ringing_amplitude_deg: 0.0003     # the platform rocks about its x axis after each stop ...
+        ringing_frequency_hz: 8.0         # ... at this frequency ...
+        ringing_decay: 0.2                # ... decaying with this time constant, s (gyro and inclinometer see it)

@@ -1,6 +1,7 @@
-"""Bags of simulated fixes, from the core's sample-level simulators (tests, benchmarks, examples).
+"""Bags of simulated fixes from the physics world, nfs_ros.sim.physics (tests, benchmarks, docs).
 
-A scheme's plan is run through the turntable, gyro and inclinometer simulators sample by sample;
+A scheme's plan is run through the rig's physics (turntable stage, gyro, inclinometer) sample by
+sample;
 the streams are written as the orchestrator records them (``BagRecorder``: namespaced topics,
 offered QoS, a NavSatFix ``fix`` and the NorthFix solved live-style: every message fed one by
 one, in arrival order, to the same DwellSegmenter), or as another recorder would (rosbags'
@@ -10,7 +11,7 @@ one, in arrival order, to the same DwellSegmenter), or as another recorder would
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -29,18 +30,18 @@ from nfs_ros.bag.typestore import (
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve
 from nfs_ros.core.schemes import plan
-from nfs_ros.core.simulator import (
-    DEFAULT_TURNTABLE,
-    BaseTilt,
-    GyroSimConfig,
-    GyroSimulator,
-    InclinometerSimConfig,
-    InclinometerSimulator,
-    TurntableSimConfig,
-    TurntableSimulator,
-)
 from nfs_ros.core.types import Fix
 from nfs_ros.core.units import azimuth_to_yaw_enu, wrap_2pi
+from nfs_ros.sim.physics import (
+    DEFAULT_TURNTABLE,
+    LEVEL,
+    BaseTilt,
+    FixRun,
+    GyroSimConfig,
+    InclinometerSimConfig,
+    Rig,
+    TurntableSimConfig,
+)
 
 
 def tactical_gyro(rate_hz: float) -> GyroSimConfig:
@@ -87,7 +88,7 @@ class SyntheticFix:
     settle_time: float = 2.0
     joint_hz: float = 20.0
     tilt_hz: float | None = 10.0
-    base: BaseTilt = field(default_factory=lambda: BaseTilt(0.0, 0.0))
+    base: BaseTilt = LEVEL
     inclinometer: InclinometerSimConfig | None = None
     turntable: TurntableSimConfig = DEFAULT_TURNTABLE
     frame_id: str = "gyro_link"
@@ -111,70 +112,38 @@ class Streams:
 
 
 def simulate_streams(spec: SyntheticFix) -> Streams:
-    """Run the scheme's plan through the simulators; one joint state every gyro tick at
-    ``joint_hz`` (and at every encoder change while moving), tilt at ``tilt_hz``."""
-    rng = np.random.default_rng(spec.seed)
-    seeds = rng.integers(0, 2**63 - 1, size=3)
-    gyro = GyroSimulator(spec.gyro, spec.truth_azimuth, spec.latitude, int(seeds[0]))
-    table = TurntableSimulator(spec.turntable, int(seeds[1]))
-    incl = InclinometerSimulator(
-        spec.inclinometer or InclinometerSimConfig(1e-6, 0.0, 0.0, spec.tilt_hz or 1.0),
-        int(seeds[2]),
+    """Run the scheme's plan through the physics; a joint state at every gyro tick while the
+    table moves, at ``joint_hz`` while it stands and at the end of each stop; tilt at
+    ``tilt_hz``. Each stop lasts settle_time + its dwell after arrival."""
+    incl = spec.inclinometer or InclinometerSimConfig(1e-6, 0.0, 0.0, spec.tilt_hz or 1.0)
+    if spec.tilt_hz:
+        incl = replace(incl, rate_hz=spec.tilt_hz)
+    run = FixRun(
+        Rig(spec.truth_azimuth, spec.latitude, spec.base),
+        spec.gyro,
+        spec.seed,
+        inclinometer=incl if spec.tilt_hz else None,
+        turntable=spec.turntable,
+        record=True,
+        joint_hz=spec.joint_hz,
     )
-    f = spec.gyro.rate_hz
-    joint_div = max(1, round(f / spec.joint_hz))
-    tilt_div = max(1, round(f / spec.tilt_hz)) if spec.tilt_hz else 0
-    rates: list[NDArray[np.float64]] = []
-    joints: list[tuple[int, float]] = []
-    tilts: list[tuple[int, float, float]] = []
-    k = 0  # gyro sample index
-
-    def ticks(n: int, div: int) -> NDArray[np.int64]:
-        first = (-k) % div
-        return np.arange(k + first, k + n, div, dtype=np.int64)
-
-    for position in plan(spec.scheme, spec.dwell_time, positions=spec.positions):
-        table.command(position.angle)
-        moving: list[float] = []
-        last_encoder = math.nan
-        while table.busy:
-            theta = table.update(gyro.dt)
-            moving.append(gyro.step(theta, spec.base.axis_elevation(theta)))
-            encoder = table.encoder_angle
-            if encoder != last_encoder or (k + len(moving) - 1) % joint_div == 0:
-                joints.append((k + len(moving) - 1, encoder))
-                last_encoder = encoder
-        rates.append(np.asarray(moving))
-        k += len(moving)
-        n = round((spec.settle_time + position.dwell) * f) + 1
-        theta = table.true_angle
-        alpha = spec.base.axis_elevation(theta)
-        rates.append(gyro.run(np.full(n, theta), np.full(n, alpha)))
-        joints.extend((int(i), table.encoder_angle) for i in ticks(n, joint_div))
-        if joints[-1][0] != k + n - 1:  # the last sample of a dwell is covered by a joint
-            joints.append((k + n - 1, table.encoder_angle))
-        if tilt_div:
-            idx = ticks(n, tilt_div)
-            roll, pitch = spec.base.platform_tilt(theta)
-            rr, pp = incl.run(idx.size, roll, pitch)
-            tilts.extend(zip(idx.tolist(), rr.tolist(), pp.tolist(), strict=True))
-        k += n
+    run.visit_plan(plan(spec.scheme, spec.dwell_time, positions=spec.positions),
+                   settle=spec.settle_time)
+    assert run.recording is not None
+    rec = run.recording.arrays()
     start_ns = round(spec.start_time * 1e9)
-    period_ns = 1e9 / f
 
-    def ns(index: NDArray[np.int64]) -> NDArray[np.int64]:
-        return start_ns + np.round(index * period_ns).astype(np.int64)
+    def ns(t: NDArray[np.float64]) -> NDArray[np.int64]:
+        return start_ns + np.round(t * 1e9).astype(np.int64)
 
-    joint_idx = np.asarray([j[0] for j in joints], dtype=np.int64)
-    tilt_arr = np.asarray(tilts, dtype=np.float64).reshape(-1, 3)
     return Streams(
-        gyro_ns=ns(np.arange(k, dtype=np.int64)),
-        rate=np.concatenate(rates),
-        joint_ns=ns(joint_idx),
-        angle=np.asarray([j[1] for j in joints], dtype=np.float64),
-        tilt_ns=ns(tilt_arr[:, 0].astype(np.int64)),
-        roll=tilt_arr[:, 1],
-        pitch=tilt_arr[:, 2],
+        gyro_ns=ns(rec["gyro_t"]),
+        rate=rec["rate"],
+        joint_ns=ns(rec["joint_t"]),
+        angle=rec["angle"],
+        tilt_ns=ns(rec["tilt_t"]),
+        roll=rec["roll"],
+        pitch=rec["pitch"],
     )
 
 

@@ -1,7 +1,7 @@
 """Simulated KVH gyro, Jewell inclinometer and Zaber turntable, each on its own pty and thread.
 
 Each speaks the real protocol (nfs_ros.protocols) on a PtyPort, so a driver cannot tell it from
-hardware. Physics from nfs_ros.core.simulator through the shared SimWorld. Fault hooks on every
+hardware. Physics from nfs_ros.sim.physics through the shared SimWorld. Fault hooks on every
 device: ``vanish()`` / ``restore()`` (the port disappears and comes back), ``pause()`` /
 ``resume()`` (the device stops talking); the turntable adds ``SimWorld.set_stalled`` and the
 gyro ``SimWorld.bump``. No rclpy here.
@@ -16,9 +16,11 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 
-from nfs_ros.core.simulator import GyroSimulator, InclinometerSimulator
+import numpy as np
+
 from nfs_ros.errors import DeviceError, ProtocolError
 from nfs_ros.protocols import jewell, kvh, zaber
+from nfs_ros.sim.physics import GyroOutput, Inclinometer
 from nfs_ros.sim.pty_port import PtyPort
 from nfs_ros.sim.world import SimWorld
 
@@ -133,15 +135,13 @@ class SimKvhGyro(_PtyDevice):
         self.frames_sent = 0
         self.write_log: list[tuple[int, float]] | None = [] if log_writes else None
 
-    def _new_gyro(self) -> GyroSimulator:
+    def _new_gyro(self) -> GyroOutput:
         # A new data rate needs a new noise stream; a different seed keeps it independent.
         p = self.world.params
         self._generation += 1
-        return GyroSimulator(
+        return GyroOutput(
             p.gyro_config(self._output.data_rate_hz),
-            self.world.truth_azimuth,
-            self.world.latitude,
-            p.seed + 1000 * self._generation,
+            np.random.default_rng(p.seed + 1000 * self._generation),
         )
 
     @property
@@ -183,9 +183,8 @@ class SimKvhGyro(_PtyDevice):
         self._invalid_left = kvh.INVALID_FRAMES_AFTER_CONFIG
 
     def _rates(self, n: int) -> list[float]:
-        theta, alpha, extra = self.world.gyro_inputs()
-        samples = self._gyro.run([theta] * n, alpha)
-        return [float(s) + extra for s in samples]
+        # the true rate is held over the block (10 ms at 1 kHz); the noise is per sample
+        return self._gyro.run(np.full(n, self.world.gyro_rate()))[0].tolist()
 
     def _run(self) -> None:
         period = 1.0 / self._output.data_rate_hz
@@ -246,11 +245,12 @@ class SimInclinometer(_PtyDevice):
         self._auto_code = auto_code
         self._decoder = jewell.JewellDecoder()
         p = world.params
-        self._sim = InclinometerSimulator(p.inclinometer_config(10.0), p.seed + 2)
+        self._sim = Inclinometer(p.inclinometer_config(10.0), np.random.default_rng(p.seed + 2))
         self.reports_sent = 0
 
     def _report(self) -> bytes:
-        roll, pitch = self._sim.step(*self.world.platform_tilt())
+        r, p = self._sim.read(self.world.up_in_platform())
+        roll, pitch = float(r), float(p)
         x_deg, y_deg = jewell.axis_angles_from_tilt(roll, pitch)
         return jewell.encode_angle_report(self.address, x_deg, y_deg, 25.0)
 

@@ -2,7 +2,8 @@
 
 The gyro, inclinometer and turntable simulators run in their own threads; they all ask this object
 for the current turntable angle and platform tilt, so the gyro sees the Earth rate at the angle the
-turntable is really at. Physics comes from nfs_ros.core.simulator. No rclpy here.
+turntable is really at. The physics is nfs_ros.sim.physics (the rig's rotation matrices) and
+nfs_ros.sim.stage (the turntable's moves and ringing). No rclpy here.
 """
 
 from __future__ import annotations
@@ -15,17 +16,20 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
-from nfs_ros.core.simulator import (
+from nfs_ros.core.units import deg_per_h_to_rad_per_s, deg_per_sqrt_h_to_rad_per_sqrt_s
+from nfs_ros.errors import ConfigError
+from nfs_ros.sim import frames
+from nfs_ros.sim.physics import (
     BaseTilt,
     GyroSimConfig,
     InclinometerSimConfig,
+    Rig,
     TurntableSimConfig,
-    TurntableSimulator,
 )
-from nfs_ros.core.units import deg_per_h_to_rad_per_s, deg_per_sqrt_h_to_rad_per_sqrt_s
-from nfs_ros.errors import ConfigError
+from nfs_ros.sim.stage import TurntableStage, rocking
 
 #: Gyro grades: (ARW °/√h, bias °/h, bias instability °/h, scale-factor error ppm).
 #: dsp1760: KVH DSP-1760 datasheet class (ARW ≤ 0.012 °/√h, bias instability ≤ 0.05 °/h).
@@ -65,6 +69,9 @@ class SimParams:
     turntable__settle_time: float = 0.2
     turntable__min_angle_deg: float = -360.0
     turntable__max_angle_deg: float = 360.0
+    turntable__ringing_amplitude_deg: float = 0.0003
+    turntable__ringing_frequency_hz: float = 8.0
+    turntable__ringing_decay: float = 0.2
 
     def __post_init__(self) -> None:
         if self.gyro__grade not in GYRO_GRADES:
@@ -166,6 +173,9 @@ class SimParams:
             settle_time=self.turntable__settle_time,
             min_angle=math.radians(self.turntable__min_angle_deg),
             max_angle=math.radians(self.turntable__max_angle_deg),
+            ringing_amplitude=math.radians(self.turntable__ringing_amplitude_deg),
+            ringing_frequency=self.turntable__ringing_frequency_hz,
+            ringing_decay=self.turntable__ringing_decay,
         )
 
 
@@ -198,10 +208,17 @@ class SimWorld:
         self.base = BaseTilt(
             math.radians(params.base_roll_deg), math.radians(params.base_pitch_deg)
         )
-        self._turntable = TurntableSimulator(params.turntable_config(), params.seed + 3)
+        self._turntable = TurntableStage(
+            params.turntable_config(), np.random.default_rng(params.seed + 3)
+        )
         self._lock = threading.RLock()
         self._t = time.monotonic()
         self._bumps: list[Bump] = []
+
+    @property
+    def rig(self) -> Rig:
+        """The true geometry (``base`` may be changed at run time, e.g. by fault tests)."""
+        return Rig(self.truth_azimuth, self.latitude, self.base)
 
     def _advance(self) -> float:
         now = time.monotonic()
@@ -216,18 +233,29 @@ class SimWorld:
             self._advance()
             return self._turntable.true_angle
 
-    def gyro_inputs(self) -> tuple[float, float, float]:
-        """(θ, α, extra disturbance rate) now, for the gyro."""
+    def gyro_rate(self) -> float:
+        """True inertial rate about the sensitive axis now, rad/s: Earth, table, ringing, bumps."""
         with self._lock:
             now = self._advance()
-            theta = self._turntable.true_angle
-            extra = sum(b.rate for b in self._bumps if b.t_start <= now < b.t_start + b.duration)
+            table = self._turntable
+            eps, eps_dot = rocking(table.since_arrival, table.config)
+            rate = float(self.rig.sensed_rate(table.true_angle, table.rate, eps, eps_dot))
+            rate += sum(b.rate for b in self._bumps if b.t_start <= now < b.t_start + b.duration)
             self._bumps = [b for b in self._bumps if now < b.t_start + b.duration]
-        return theta, self.base.axis_elevation(theta), extra
+        return rate
+
+    def up_in_platform(self) -> frames.Vec:
+        """World up in the platform frame now (what the inclinometer senses)."""
+        with self._lock:
+            self._advance()
+            table = self._turntable
+            eps, _ = rocking(table.since_arrival, table.config)
+            return self.rig.up_in_platform(table.true_angle, eps)
 
     def platform_tilt(self) -> tuple[float, float]:
         """True platform (roll, pitch) now (rad)."""
-        return self.base.platform_tilt(self.theta())
+        roll, pitch = frames.roll_pitch_from_up(self.up_in_platform())
+        return float(roll), float(pitch)
 
     # ---- turntable, for the simulated controller ----
 

@@ -22,8 +22,8 @@ from nfs_ros.bag.synthetic import (
 )
 from nfs_ros.cli.main import main
 from nfs_ros.core.config import OrchestratorConfig, load_orchestrator_params
-from nfs_ros.core.simulator import BaseTilt
 from nfs_ros.errors import BagError, EstimationError
+from nfs_ros.sim.physics import BaseTilt
 
 ROOT = Path(__file__).resolve().parents[2]
 BAGS = ROOT / "test" / "data" / "bags"

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from nfs_ros.bench import accuracy
-from nfs_ros.core.model import bias_mean_covariance, sensed_earth_rate
-from nfs_ros.core.simulator import GyroSimConfig, simulate_fix
+from nfs_ros.core.model import bias_mean_covariance
 from nfs_ros.core.types import SCHEMES
 from nfs_ros.core.units import deg_per_h_to_rad_per_s, deg_per_sqrt_h_to_rad_per_sqrt_s
+from nfs_ros.sim.physics import GyroSimConfig, Rig, simulate_fix
 
 
 def test_dwell_mean_statistics_match_the_sample_level_simulator() -> None:
@@ -24,7 +24,7 @@ def test_dwell_mean_statistics_match_the_sample_level_simulator() -> None:
     for seed in range(120):
         dw = simulate_fix("four_position", truth_azimuth=az, latitude=lat, gyro=cfg,
                           dwell_time=20.0, seed=seed)
-        truth = np.array([sensed_earth_rate(az, d.angle, lat, 0.0) for d in dw])
+        truth = np.array([float(Rig(az, lat).earth_rate(d.angle)) for d in dw])
         res.append(np.array([d.mean_rate for d in dw]) - truth)
         var_est.append([d.mean_rate_variance for d in dw])
         t0 = np.array([d.t_start for d in dw])

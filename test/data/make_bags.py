@@ -15,7 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from nfs_ros.bag.synthetic import SyntheticFix, tactical_gyro, write_synthetic_bag
-from nfs_ros.core.simulator import BaseTilt
+from nfs_ros.sim.physics import BaseTilt
 
 HERE = Path(__file__).resolve().parent / "bags"
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import serial
 
-from nfs_ros.core.model import sensed_earth_rate
+from nfs_ros.core.units import EARTH_RATE
 from nfs_ros.protocols import jewell, kvh, zaber
 from nfs_ros.sim.rig import SimRig
 from nfs_ros.sim.world import SimParams
@@ -37,8 +37,8 @@ def test_gyro_streams_earth_rate_and_obeys_configuration(rig: SimRig) -> None:
         dec = kvh.KvhDecoder()
         frames = _read_frames(port, dec, 200)
         assert len(frames) >= 200 and dec.crc_errors == 0
-        alpha = rig.world.base.axis_elevation(0.0)
-        want = sensed_earth_rate(math.radians(60), 0.0, math.radians(40), alpha)
+        # a roll of the base keeps the axis (its x) horizontal at θ = 0: Ω·cos φ·cos γ0
+        want = EARTH_RATE * math.cos(math.radians(40)) * math.cos(math.radians(60))
         rates = [kvh.KvhOutputConfig().rate(f) for f in frames if f.axis_valid(2)]
         assert sum(rates) / len(rates) == pytest.approx(want, rel=1e-6)
 

@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 from conftest import Harness, wait_until
 
-from nfs_ros.core.simulator import BaseTilt
+from nfs_ros.sim.physics import BaseTilt
 
 pytestmark = pytest.mark.system
 

@@ -1,0 +1,45 @@
+"""Accumulator and model statistics (moved from the retired core simulator's tests): the
+dwell statistics on a white record from the physics world, the flicker/RRW dwell covariance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nfs_ros.core.accumulator import DwellAccumulator
+from nfs_ros.core.model import FLICKER_ALLAN_FACTOR, bias_mean_covariance
+from nfs_ros.sim.physics import GyroSimConfig, simulate_static_gyro
+
+
+def test_white_noise_level_and_accumulator() -> None:
+    cfg = GyroSimConfig(arw=1e-5, rate_hz=100.0)
+    x = simulate_static_gyro(40000, cfg, seed=1)
+    assert np.std(x) == pytest.approx(1e-5 * 10.0, rel=0.02)
+    acc, acc2 = DwellAccumulator(0.0), DwellAccumulator(0.0)
+    t = np.arange(x.size) / 100.0
+    acc.add_many(t, x)
+    for ti, xi in zip(t[:5000], x[:5000], strict=True):
+        acc2.add(float(ti), float(xi))
+    acc2.add_many(t[5000:], x[5000:])
+    d, d2 = acc.finish(), acc2.finish()
+    assert d.mean_rate == pytest.approx(float(np.mean(x)), abs=1e-15)
+    assert d2.mean_rate == pytest.approx(d.mean_rate, abs=1e-15)
+    assert d2.mean_rate_variance == pytest.approx(d.mean_rate_variance, rel=1e-9)
+    assert d.duration == pytest.approx(400.0)
+    # batch-means variance of the mean ≈ N²/T (16..32 batches: loose)
+    assert d.mean_rate_variance == pytest.approx(1e-10 / 400.0, rel=0.6)
+    assert acc.finish(arw_floor=1e-4).mean_rate_variance == pytest.approx(1e-8 / 400.0)
+
+
+def test_flicker_bank_allan_floor_and_rrw_slope() -> None:
+    b = 1e-7
+    for tau in (3.0, 30.0, 300.0, 3000.0):
+        c = bias_mean_covariance([0.0, tau], [tau, 2 * tau], b)
+        adev = math.sqrt(0.5 * (c[0, 0] + c[1, 1] - 2 * c[0, 1]))
+        assert adev == pytest.approx(FLICKER_ALLAN_FACTOR * b, rel=0.08)
+    k = 1e-9
+    c = bias_mean_covariance([0.0, 50.0], [50.0, 100.0], 0.0, k)
+    assert math.sqrt(0.5 * (c[0, 0] + c[1, 1] - 2 * c[0, 1])) == pytest.approx(
+        k * math.sqrt(50.0 / 3.0), rel=1e-9)

@@ -1,0 +1,180 @@
+"""The physics world against facts that do not come from it (or from the estimator).
+
+Hand-computed rates on a level base, geometric invariants of a turntable on a tilted base, the
+inclinometer reading the tilt, the Allan levels of the noise read by allantools, stage kinematics.
+"""
+
+from __future__ import annotations
+
+import math
+
+import allantools
+import numpy as np
+import pytest
+
+from nfs_ros.errors import DeviceError
+from nfs_ros.sim import frames
+from nfs_ros.sim.physics import (
+    BaseTilt,
+    Disturbance,
+    FixRun,
+    GyroSimConfig,
+    InclinometerSimConfig,
+    Rig,
+    simulate_fix,
+    simulate_static_gyro,
+    tilt_magnitude,
+)
+from nfs_ros.sim.stage import TurntableSimConfig, TurntableStage, move_state, move_time
+
+OMEGA = 7.2921150e-5
+D = math.radians
+
+
+def test_level_base_rates_by_hand() -> None:
+    # γ0 = 30°, φ = 45°: axis azimuth 30° − θ; north rate Ω·cos φ, none along a horizontal axis
+    # from the vertical component.
+    rig = Rig(D(30.0), D(45.0))
+    omh = OMEGA * math.cos(D(45.0))
+    for theta_deg, azimuth_deg in ((0, 30), (30, 0), (90, -60), (120, -90), (210, -180)):
+        want = omh * math.cos(D(azimuth_deg))
+        assert float(rig.earth_rate(D(theta_deg))) == pytest.approx(want, rel=1e-12, abs=1e-18)
+    # an axis 0.5° up out of the platform plane adds Ω·sin φ·sin e
+    up = Rig(D(30.0), D(45.0), axis_misalignment=(0.0, D(0.5)))
+    want = OMEGA * (math.cos(D(45)) * math.cos(D(0.5)) * math.cos(D(30)) +
+                    math.sin(D(45)) * math.sin(D(0.5)))
+    assert float(up.earth_rate(0.0)) == pytest.approx(want, rel=1e-12)
+
+
+def test_earth_rate_vector_and_heading_definition() -> None:
+    e, n, u = frames.earth_rate_enu(D(60.0))
+    assert (float(e), float(n), float(u)) == pytest.approx(
+        (0.0, OMEGA * 0.5, OMEGA * math.sqrt(3) / 2), rel=1e-12, abs=1e-20)
+    # γ0 is the ZYX yaw: the azimuth of the axis's horizontal projection at θ = 0, any tilt
+    for gamma in (0.0, 1.0, 3.5, 6.0):
+        rig = Rig(gamma, 0.3, BaseTilt(D(2.0), D(-2.5)))
+        azimuth = float(frames.azimuth_of(rig.axis_world(0.0)))
+        assert azimuth == pytest.approx(gamma % (2 * math.pi))
+
+
+def test_tilted_turntable_invariants() -> None:
+    # the turntable turns about the base normal: the axis stays perpendicular to it, sweeps a
+    # circle, and a full turn averages the Earth rate to zero; its amplitude is |Ω ⊥ normal|
+    base = BaseTilt.from_tilt(D(2.8), D(65.0))
+    rig = Rig(D(200.0), D(60.0), base)
+    theta = np.linspace(0, 2 * math.pi, 3600, endpoint=False)
+    axis = rig.axis_world(theta)
+    nrm = frames.rot_z(frames.rot_y(frames.rot_x(frames.vec(0, 0, 1), base.roll), base.pitch),
+                       frames.enu_yaw(D(200.0)))
+    assert float(np.degrees(np.arccos(float(nrm[2])))) == pytest.approx(2.8, rel=1e-9)
+    assert np.max(np.abs(frames.dot(axis, nrm))) < 1e-15
+    rate = rig.earth_rate(theta)
+    w = frames.earth_rate_enu(D(60.0))
+    along = float(frames.dot(w, nrm))
+    assert abs(float(rate.mean())) < 1e-18
+    assert float(rate.max()) == pytest.approx(math.sqrt(OMEGA**2 - along**2), rel=1e-6)
+
+
+def test_inclinometer_reads_the_tilt() -> None:
+    base = BaseTilt.from_tilt(D(2.5), D(-120.0))
+    # the platform's tilt magnitude is the base's at every θ; at θ = 0 roll/pitch are the base's
+    for theta in np.radians([0.0, 37.0, 90.0, 181.0, 300.0]):
+        roll, pitch = base.platform_tilt(theta)
+        assert float(np.degrees(tilt_magnitude(roll, pitch))) == pytest.approx(2.5, rel=1e-9)
+    r0, p0 = base.platform_tilt(0.0)
+    assert (float(r0), float(p0)) == pytest.approx((base.roll, base.pitch))
+    # pure pitch: nose down by p at θ = 0 (axis elevation −p), the axis level at θ = 90°
+    pitched = BaseTilt(0.0, D(1.5))
+    assert float(pitched.axis_elevation(0.0)) == pytest.approx(D(-1.5))
+    assert float(pitched.axis_elevation(D(90.0))) == pytest.approx(0.0, abs=1e-15)
+    # the sensor on the platform, noise-free, through the dwells; a bias shows as itself
+    incl = InclinometerSimConfig(0.0, D(0.01), D(-0.02), 10.0)
+    dwells = simulate_fix("four_position", truth_azimuth=1.0, latitude=0.5,
+                          gyro=GyroSimConfig(rate_hz=20.0), dwell_time=3.0, seed=1, base=base,
+                          inclinometer=incl)
+    for d in dwells:
+        roll, pitch = base.platform_tilt(d.angle)
+        assert d.roll == pytest.approx(float(roll) + D(0.01), abs=1e-12)
+        assert d.pitch == pytest.approx(float(pitch) - D(0.02), abs=1e-12)
+
+
+def _oadev(x: np.ndarray, rate: float, taus: list[float]) -> np.ndarray:
+    _, dev, _, _ = allantools.oadev(x, rate=rate, data_type="freq", taus=np.array(taus))
+    return np.asarray(dev)
+
+
+def test_noise_allan_levels() -> None:
+    # ARW N: N/√τ;  BI B: flat 0.664·B;  RRW K: K·√(τ/3)   (IEEE Std 952, read by allantools)
+    arw = GyroSimConfig(arw=2e-5, rate_hz=100.0)
+    dev = _oadev(simulate_static_gyro(200_000, arw, seed=1), 100.0, [1.0, 10.0])
+    assert dev == pytest.approx([2e-5, 2e-5 / math.sqrt(10)], rel=0.06)
+    bi = GyroSimConfig(bias_instability=1e-6, rate_hz=10.0)
+    dev = _oadev(simulate_static_gyro(400_000, bi, seed=2), 10.0, [3.0, 30.0, 300.0])
+    assert dev == pytest.approx(np.full(3, 0.664 * 1e-6), rel=0.12)
+    rrw = GyroSimConfig(rate_random_walk=1e-7, rate_hz=10.0)
+    dev = _oadev(simulate_static_gyro(400_000, rrw, seed=3), 10.0, [100.0, 1000.0])
+    assert dev == pytest.approx(1e-7 * np.sqrt(np.array([100.0, 1000.0]) / 3), rel=0.2)
+
+
+def test_bias_drift_scale_quantisation_and_bumps() -> None:
+    cfg = GyroSimConfig(bias=1e-5, drift=2e-8, scale_factor_error=1e-3, rate_hz=10.0)
+    x = simulate_static_gyro(100, cfg, seed=1, rate=1e-4)
+    t = np.arange(100) / 10.0
+    assert x == pytest.approx(1.001e-4 + 1e-5 + 2e-8 * t, rel=1e-12)
+    q = GyroSimConfig(quantization=1e-6, rate_hz=10.0)
+    y = simulate_static_gyro(1000, q, seed=1, rate=3.3e-7)
+    assert np.allclose(y / 1e-6, np.round(y / 1e-6))
+    assert y.mean() == pytest.approx(3.3e-7, rel=0.01)
+    run = FixRun(Rig(0.0, 0.0), GyroSimConfig(rate_hz=10.0), 1,
+                 disturbances=[Disturbance(1.0, 0.5, 3e-5)])
+    dwell = run.visit([0.0], [3.0], settle=0.0)[0][0]  # axis north at the equator: Ω, + bump
+    assert dwell.mean_rate * dwell.sample_count == pytest.approx(
+        OMEGA * dwell.sample_count + 5 * 3e-5, rel=1e-9)
+
+
+def test_the_gyro_senses_the_table_through_its_misalignment() -> None:
+    rig = Rig(0.0, 0.0, axis_misalignment=(0.0, D(1.0)))
+    assert float(rig.sensed_rate(0.0, D(20)) - rig.sensed_rate(0.0, 0.0)) == pytest.approx(
+        D(20) * math.sin(D(1.0)), rel=1e-12)
+
+
+def test_stage_kinematics_and_limits() -> None:
+    # 180° at 20°/s with 40°/s²: 0.5 s up, 8.5 s cruise, 0.5 s down
+    assert float(move_time(math.pi, D(20), D(40))) == pytest.approx(9.5)
+    pos, vel = move_state([0.25, 4.75, 9.5, 12.0], math.pi, D(20), D(40))
+    assert np.degrees(pos) == pytest.approx([0.5 * 40 * 0.25**2, 90.0, 180.0, 180.0])
+    assert np.degrees(vel) == pytest.approx([10.0, 20.0, 0.0, 0.0], abs=1e-9)
+    # short move: triangular, peak √(a·d)
+    assert float(move_time(D(10), D(20), D(40))) == pytest.approx(2 * math.sqrt(10 / 40))
+    cfg = TurntableSimConfig(max_rate=D(20), acceleration=D(40), index_sigma=D(0.01),
+                             encoder_resolution=1e-5, settle_time=0.5, min_angle=-math.pi,
+                             max_angle=2 * math.pi)
+    stage = TurntableStage(cfg, np.random.default_rng(2))
+    stage.command(math.pi)
+    stage.update(9.9)
+    assert stage.busy
+    stage.update(0.2)
+    assert not stage.busy and stage.encoder_angle == pytest.approx(math.pi, abs=1e-5)
+    assert 0 < abs(stage.true_angle - math.pi) < D(0.05)
+    with pytest.raises(DeviceError):
+        stage.command(3 * math.pi)
+    stage.stalled = True
+    stage.command(0.0)
+    stage.update(1.0)
+    assert stage.busy and stage.true_angle == pytest.approx(math.pi, abs=D(0.05))
+    stage.stalled = False
+    stage.update(2.0)
+    stage.stop()
+    stage.update(1.0)
+    assert not stage.busy and 0.0 < stage.true_angle < math.pi
+
+
+def test_ringing_is_seen_by_the_gyro_and_dies_out() -> None:
+    table = TurntableSimConfig(max_rate=D(30), acceleration=D(60), ringing_amplitude=2e-5)
+    run = FixRun(Rig(0.3, 0.6), GyroSimConfig(rate_hz=200.0), 1, turntable=table, record=True)
+    run.visit([math.pi], [5.0], settle=0.0)
+    assert run.recording is not None
+    rec = run.recording.arrays()
+    still = rec["gyro_t"] > float(move_time(math.pi, D(30), D(60)))
+    ringing = np.abs(rec["rate"][still] - np.median(rec["rate"][still]))
+    assert ringing.max() > 1e-4 > 1e-9 > ringing[-200:].max()
