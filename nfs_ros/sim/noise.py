@@ -37,6 +37,8 @@ FLICKER_PER_DECADE = 4
 FLICKER_TAU_MIN = 0.05
 FLICKER_TAU_MAX = 2.0e5
 _KNOTS_PER_TAU = 50
+#: Samples generated at once when asked for fewer (a device asks 10 at a time at 1 kHz).
+_CHUNK = 2048
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,8 @@ class GyroNoise:
             for t, s in zip(taus, sigmas, strict=True)
         ]
         self._walk = np.zeros(runs)
+        self._generated = 0
+        self._buffer = np.zeros((runs, 0))
         self.samples = 0
 
     @property
@@ -185,8 +189,16 @@ class GyroNoise:
 
     def run(self, n: int) -> Array:
         """The next n samples of bias + noise, shape (R, n), rad/s."""
+        if self._buffer.shape[1] < n:
+            more = self._generate(max(n - self._buffer.shape[1], _CHUNK))
+            self._buffer = np.concatenate([self._buffer, more], axis=1)
+        out, self._buffer = self._buffer[:, :n], self._buffer[:, n:]
+        self.samples += n
+        return out
+
+    def _generate(self, n: int) -> Array:
         cfg = self.config
-        k0 = self.samples
+        k0 = self._generated
         t = (k0 + np.arange(n)) * self.dt
         out = self._bias[:, None] + self._drift[:, None] * t[None, :]
         if cfg.arw > 0.0:
@@ -200,5 +212,5 @@ class GyroNoise:
             walk = self._walk[:, None] + np.cumsum(steps, axis=1)
             self._walk = walk[:, -1].copy()
             out += walk
-        self.samples += n
+        self._generated += n
         return np.asarray(out)

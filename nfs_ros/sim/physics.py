@@ -276,6 +276,10 @@ class FixRun:
         floors: tuple[float, float] = (0.0, 0.0),
         record: bool = False,
         joint_hz: float = 20.0,
+        zero_offset: ArrayLike | None = None,
+        tilt_bias: tuple[ArrayLike, ArrayLike] = (0.0, 0.0),
+        tilt_scale: ArrayLike = 0.0,
+        tilt_repeatability: float = 0.0,
     ) -> None:
         """Create the runs at rest at encoder 0, t = 0.
 
@@ -293,6 +297,10 @@ class FixRun:
             floors: (arw, bias instability) handed to DwellAccumulator.finish, as the segmenter.
             record: keep the raw streams (runs must be 1).
             joint_hz: joint-state rate of the recording while standing.
+            zero_offset: per-run true angle of the encoder zero (default the turntable's).
+            tilt_bias: per-run inclinometer (roll, pitch) bias added to the config's, rad.
+            tilt_scale: per-run inclinometer scale error added to the config's.
+            tilt_repeatability: 1σ of a fresh inclinometer offset per stop and axis, rad.
         """
         if record and runs != 1:
             raise ConfigError("FixRun: record needs runs == 1")
@@ -309,8 +317,14 @@ class FixRun:
         self._tilt_div = max(1, round(f / inclinometer.rate_hz)) if inclinometer else 0
         self._joint_div = max(1, round(f / joint_hz))
         self.disturbances = tuple(disturbances)
-        self.theta = np.full(runs, self.table.zero_offset)  # true angle now
+        zero = self.table.zero_offset if zero_offset is None else zero_offset
+        self.zero = np.broadcast_to(np.asarray(zero, dtype=float), (runs,))
+        self.theta = self.zero.copy()  # true angle now
         self.index_error = np.zeros(runs)
+        self._tilt_bias = tuple(_col(np.broadcast_to(np.asarray(b, float), (runs,)))
+                                for b in tilt_bias)
+        self._tilt_scale = _col(np.broadcast_to(np.asarray(tilt_scale, float), (runs,)))
+        self._repeatability = tilt_repeatability
         self.recording = Recording() if record else None
 
     @property
@@ -352,7 +366,7 @@ class FixRun:
         for t in target:
             check_target(float(t), cfg)
         index_error = self._rng.standard_normal(self.runs) * cfg.index_sigma
-        distance = target + cfg.zero_offset + index_error - self.theta
+        distance = target + self.zero + index_error - self.theta
         arrive = move_time(distance, cfg.max_rate, cfg.acceleration)
         m = max(2, round(dwell * f))
         first = np.ceil((arrive + settle) * f - 1e-9).astype(np.int64)  # first dwell sample
@@ -370,7 +384,7 @@ class FixRun:
             on = (t_abs >= bump.t_start) & (t_abs < bump.t_start + bump.duration)
             true_rate = true_rate + np.where(on, bump.rate, 0.0)
         rate = self.gyro.run(np.broadcast_to(true_rate, (self.runs, n)))
-        encoder = encoder_reading(theta, index_error[:, None], cfg)
+        encoder = encoder_reading(theta, (self.zero + index_error)[:, None], cfg)
         tilt_idx = (
             np.arange((-k0) % self._tilt_div, n, self._tilt_div) if self.inclinometer else None
         )
@@ -378,7 +392,11 @@ class FixRun:
         if self.inclinometer is not None and tilt_idx is not None:
             up = self.rig.up_in_platform(theta[:, tilt_idx], eps[:, tilt_idx])
             roll, pitch = self.inclinometer.read(up)
-            roll, pitch = (np.broadcast_to(x, (self.runs, tilt_idx.size)) for x in (roll, pitch))
+            offset = self._rng.standard_normal((2, self.runs, 1)) * self._repeatability
+            roll, pitch = (
+                np.broadcast_to(x * (1.0 + self._tilt_scale) + b + o, (self.runs, tilt_idx.size))
+                for x, b, o in zip((roll, pitch), self._tilt_bias, offset, strict=True)
+            )
         if self.recording is not None:
             self._record(t_abs, rate[0], encoder[0], float(arrive[0]), tilt_idx, roll[0], pitch[0])
         dwells = []

@@ -116,19 +116,21 @@ def rocking(since_stop: ArrayLike, config: TurntableSimConfig) -> tuple[Array, A
     amp, w = config.ringing_amplitude, 2 * math.pi * config.ringing_frequency
     if amp == 0.0:
         return np.zeros_like(t), np.zeros_like(t)
-    tt = np.maximum(t, 0.0)
+    long_gone = 50.0 * config.ringing_decay  # e^-50: nothing left (and no inf·0 for "never")
+    tt = np.clip(t, 0.0, long_gone)
     env = amp * np.exp(-tt / config.ringing_decay)
-    on = t >= 0.0
+    on = (t >= 0.0) & (t < long_gone)
     eps = np.where(on, env * np.sin(w * tt), 0.0)
     eps_dot = np.where(on, env * (w * np.cos(w * tt) - np.sin(w * tt) / config.ringing_decay), 0.0)
     return np.asarray(eps), np.asarray(eps_dot)
 
 
 def encoder_reading(
-    true_angle: ArrayLike, index_error: ArrayLike, config: TurntableSimConfig
+    true_angle: ArrayLike, offset: ArrayLike, config: TurntableSimConfig
 ) -> Array:
-    """What the encoder reads at a true angle, given the current stop's index error."""
-    raw = np.asarray(true_angle, dtype=float) - config.zero_offset - np.asarray(index_error)
+    """What the encoder reads at a true angle, given the true angle of the encoder's zero at
+    the current stop (zero offset + the stop's index error)."""
+    raw = np.asarray(true_angle, dtype=float) - np.asarray(offset)
     res = config.encoder_resolution
     return np.asarray(np.round(raw / res) * res if res > 0 else raw)
 
@@ -222,7 +224,8 @@ class TurntableStage:
     @property
     def encoder_angle(self) -> float:
         """Encoder reading, rad."""
-        return float(encoder_reading(self.true_angle, self._index_error, self.config))
+        offset = self.config.zero_offset + self._index_error
+        return float(encoder_reading(self.true_angle, offset, self.config))
 
     @property
     def busy(self) -> bool:

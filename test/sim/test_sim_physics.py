@@ -25,7 +25,13 @@ from nfs_ros.sim.physics import (
     simulate_static_gyro,
     tilt_magnitude,
 )
-from nfs_ros.sim.stage import TurntableSimConfig, TurntableStage, move_state, move_time
+from nfs_ros.sim.stage import (
+    TurntableSimConfig,
+    TurntableStage,
+    move_state,
+    move_time,
+    rocking,
+)
 
 OMEGA = 7.2921150e-5
 D = math.radians
@@ -178,3 +184,4 @@ def test_ringing_is_seen_by_the_gyro_and_dies_out() -> None:
     still = rec["gyro_t"] > float(move_time(math.pi, D(30), D(60)))
     ringing = np.abs(rec["rate"][still] - np.median(rec["rate"][still]))
     assert ringing.max() > 1e-4 > 1e-9 > ringing[-200:].max()
+    assert [float(x) for x in rocking(math.inf, table)] == [0.0, 0.0]  # long arrived
