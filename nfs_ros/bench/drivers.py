@@ -21,6 +21,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -84,7 +86,11 @@ def _tree_cpu_seconds(pid: int) -> float:
 
 
 def _run_subscriber(out: str) -> int:
-    """Child process: subscribe to gyro/rate, record (index, receive time), save on SIGINT."""
+    """Child process: subscribe to gyro/rate, record (index, receive time, stamp), save on SIGINT.
+
+    ``out`` gets an .npz: ``index`` and ``received`` (monotonic s) as float64, ``stamp_ns`` as
+    int64 (a float64 holds a ROS stamp to only 256 ns).
+    """
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
@@ -96,11 +102,13 @@ def _run_subscriber(out: str) -> int:
     node = Node("bench_subscriber", namespace="/bench")
     idx: list[float] = []
     rec: list[float] = []
+    stamps: list[int] = []
     mono = time.monotonic
 
     def cb(msg: Imu) -> None:
         rec.append(mono())
         idx.append(msg.angular_velocity.x)
+        stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 
     # the orchestrator's QoS: reliable, deep history (a best-effort reader loses samples)
     node.create_subscription(Imu, "gyro/rate", cb, STREAM_QOS)
@@ -112,14 +120,52 @@ def _run_subscriber(out: str) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        np.save(out, np.array([idx, rec], dtype=np.float64))
+        np.savez(
+            out,
+            index=np.array(idx, dtype=np.float64),
+            received=np.array(rec, dtype=np.float64),
+            stamp_ns=np.array(stamps, dtype=np.int64),
+        )
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
 
 
-def end_to_end(duration: float, rate: int) -> dict[str, Any]:
-    """Run the three-process chain for ``duration`` s and measure it."""
+@dataclass
+class ChainRecord:
+    """What one run of the device -> driver -> subscriber chain recorded."""
+
+    first_index: int  # first frame index of the measuring window
+    last_index: int  # one past the last
+    window_s: float
+    driver_cpu_s: float
+    device_dropped_bytes: int
+    device_blocked_writes: int
+    device_max_block_s: float
+    index: np.ndarray  # frame index of every received message
+    received: np.ndarray  # monotonic s of its callback
+    stamp_ns: np.ndarray  # its header stamp, int64 ns
+    write_log: dict[int, float]  # frame index -> monotonic s of its write
+    schedule_log: list[tuple[int, float, float]]  # (first index, sample time, period) per burst
+    wall_minus_monotonic_ns: int
+
+
+def stream_through_driver(
+    duration: float,
+    rate: int,
+    *,
+    clock_ppm: float = 0.0,
+    during: Callable[[Any, float], None] | None = None,
+) -> ChainRecord:
+    """Run a simulated KVH on a pty -> gyro_driver process -> subscriber process.
+
+    Args:
+        duration: s of the measuring window (after 5 s of start-up).
+        rate: data rate, Hz.
+        clock_ppm: the simulated device crystal's rate error.
+        during: called as ``during(gyro, duration)`` in the window instead of sleeping (it must
+            return after ``duration`` s), to inject faults into the simulated device.
+    """
     from nfs_ros.sim.devices import SimKvhGyro
     from nfs_ros.sim.world import SimParams, SimWorld
 
@@ -128,10 +174,15 @@ def end_to_end(duration: float, rate: int) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="nfs_bench_") as tmp:
         world = SimWorld(SimParams(gyro__grade="ideal"))
         gyro = SimKvhGyro(
-            world, f"{tmp}/gyro", data_rate_hz=rate, rate_source=float, log_writes=True
+            world,
+            f"{tmp}/gyro",
+            data_rate_hz=rate,
+            rate_source=float,
+            log_writes=True,
+            clock_ppm=clock_ppm,
         )
         gyro.start()
-        out = f"{tmp}/received.npy"
+        out = f"{tmp}/received.npz"
         sub = subprocess.Popen(
             [sys.executable, "-m", "nfs_ros.bench.drivers", "--subscriber", out],
             env=env,
@@ -166,7 +217,10 @@ def end_to_end(duration: float, rate: int) -> dict[str, Any]:
             dropped0, blocked0 = port.dropped_bytes, port.blocked_writes
             port.max_block_s = 0.0  # before the window: the pty filled while nobody read it
             cpu0 = _tree_cpu_seconds(driver.pid)
-            time.sleep(duration)
+            if during is None:
+                time.sleep(duration)
+            else:
+                during(gyro, duration)
             cpu1 = _tree_cpu_seconds(driver.pid)
             t_end = time.monotonic()
             last_index = gyro.frames_sent
@@ -182,29 +236,48 @@ def end_to_end(duration: float, rate: int) -> dict[str, Any]:
             except subprocess.TimeoutExpired:
                 driver.kill()
             gyro.close()
-        write_log = dict(gyro.write_log or [])
-        received = np.load(out)
-    idx = np.rint(received[0]).astype(np.int64)
-    rec = received[1]
+        with np.load(out) as received:
+            return ChainRecord(
+                first_index=first_index,
+                last_index=last_index,
+                window_s=t_end - t_start,
+                driver_cpu_s=cpu1 - cpu0,
+                device_dropped_bytes=dropped,
+                device_blocked_writes=blocked,
+                device_max_block_s=max_block,
+                index=np.rint(received["index"]).astype(np.int64),
+                received=received["received"],
+                stamp_ns=received["stamp_ns"],
+                write_log=dict(gyro.write_log or []),
+                schedule_log=list(gyro.schedule_log or []),
+                wall_minus_monotonic_ns=time.time_ns() - time.monotonic_ns(),
+            )
+
+
+def end_to_end(duration: float, rate: int) -> dict[str, Any]:
+    """Run the three-process chain for ``duration`` s and measure it."""
+    r = stream_through_driver(duration, rate)
+    idx, rec, write_log = r.index, r.received, r.write_log
+    first_index, last_index = r.first_index, r.last_index
     window = (idx >= first_index) & (idx < last_index)
     got = np.unique(idx[window])
     sent = last_index - first_index
-    lat = np.array([r - write_log[i] for i, r in zip(idx[window], rec[window], strict=True)])
+    lat = np.array([t - write_log[i] for i, t in zip(idx[window], rec[window], strict=True)])
     return {
         "rate_hz": rate,
-        "duration_s": t_end - t_start,
+        "duration_s": r.window_s,
         "frames_sent": int(sent),
         "frames_received": int(got.size),
         "lost_samples": int(sent - got.size),
-        "lost_device_side_approx": int(-(-dropped // kvh.FRAME_LEN)),
+        "lost_device_side_approx": int(-(-r.device_dropped_bytes // kvh.FRAME_LEN)),
         "duplicates": int(window.sum() - got.size),
         "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat.size else float("nan"),
         "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat.size else float("nan"),
         "latency_max_ms": float(lat.max() * 1e3) if lat.size else float("nan"),
-        "driver_cpu_percent": 100.0 * (cpu1 - cpu0) / (t_end - t_start),
-        "device_dropped_bytes": dropped,
-        "device_blocked_writes": blocked,
-        "device_max_block_ms": max_block * 1e3,
+        "driver_cpu_percent": 100.0 * r.driver_cpu_s / r.window_s,
+        "device_dropped_bytes": r.device_dropped_bytes,
+        "device_blocked_writes": r.device_blocked_writes,
+        "device_max_block_ms": r.device_max_block_s * 1e3,
         "load_average_1min": os.getloadavg()[0],
     }
 

@@ -8,6 +8,7 @@ import importlib
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "accuracy": ("nfs_ros.bench.accuracy", "Monte Carlo accuracy of every scheme vs the bounds"),
     "drivers": ("nfs_ros.bench.drivers", "parser throughput and 1 kHz end-to-end driver test"),
+    "stamps": ("nfs_ros.bench.stamps", "gyro sample stamps: spacing jitter, gaps, anchoring"),
     "system": ("nfs_ros.bench.system", "ingestion, replay throughput, fix overhead"),
     "allan": ("nfs_ros.bench.allan", "Allan deviation speed and memory vs allantools"),
     "faults": ("nfs_ros.bench.faults", "bad requests, files, bags, signals, devices: handled?"),

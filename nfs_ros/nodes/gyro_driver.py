@@ -4,9 +4,11 @@ Configure opens the port and (with ``configure_device``) sends the ``=config``/`
 ``=rotunits``/``=dr`` commands; activate starts publishing; cleanup closes the port. A reader
 thread decodes the stream; the two invalid frames after each configuration command and any frame
 with the axis's status bit clear are counted and not published. Sequence gaps are counted as lost
-samples. Each sample is stamped with its arrival time (taken by the transport's reader thread),
-back-dated within a chunk by the frame period (never before the previous stamp), so a burst keeps
-its spacing. One Imu object is refilled for every sample (no allocation per frame).
+samples. Each sample is stamped with its sample time on the device's clock, reconstructed from
+the frame's sequence counter and the data rate and anchored to the arrival times
+(nfs_ros/protocols/sample_clock.py, docs/protocols.md "Sample times"): the stamps are evenly
+spaced, and a dropped frame leaves a gap instead of shifting the ones after it. One Imu object is
+refilled for every sample (no allocation per frame).
 """
 
 from __future__ import annotations
@@ -26,6 +28,12 @@ from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import RateMessage
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.protocols import kvh
+from nfs_ros.protocols.sample_clock import (
+    SampleClock,
+    SampleClockConfig,
+    WallClockMap,
+    clock_values,
+)
 from nfs_ros.transport.serial_port import SerialTransport
 
 PROTOCOLS = ("kvh_dsp1760",)
@@ -94,7 +102,8 @@ class GyroDriver(SerialDriverNode):
         self._lock = threading.Lock()
         self._msg: RateMessage | None = None
         self.invalid_frames = 0
-        self._last_stamp = 0
+        self._sample_clock: SampleClock | None = None
+        self._wall = WallClockMap()
 
     def read_config(self) -> None:
         if self.choice("protocol", PROTOCOLS) != "kvh_dsp1760":
@@ -125,6 +134,9 @@ class GyroDriver(SerialDriverNode):
             configure_device=bool(self.param("configure_device")),
             rate_variance=arw * arw * rate,
         )
+        self._sample_clock = SampleClock(
+            SampleClockConfig(rate_hz=rate, counter_modulus=kvh.SEQUENCE_MODULUS)
+        )
 
     def expected_rate_hz(self) -> float:
         return float(self.config.output.data_rate_hz) if self.config else 0.0
@@ -144,35 +156,35 @@ class GyroDriver(SerialDriverNode):
     def configure_device(self, transport: SerialTransport) -> None:
         with self._lock:
             self._decoder.reset_sequence()
+            if self._sample_clock is not None:
+                self._sample_clock.reset()  # the device may have restarted: its counter with it
         if self.config is not None and self.config.configure_device:
             for cmd in kvh.configuration_sequence(self.config.output):
                 transport.write(cmd)
 
     def on_bytes(self, data: bytes, t_monotonic: float) -> None:
-        cfg = self.config
-        if cfg is None:
+        cfg, clock = self.config, self._sample_clock
+        if cfg is None or clock is None:
             return
         with self._lock:
             frames = self._decoder.feed(data)
-        if not frames:
-            return
-        # the arrival time on the node's clock
-        now_ns = self.get_clock().now().nanoseconds - int((time.monotonic() - t_monotonic) * 1e9)
-        period_ns = round(1e9 / cfg.output.data_rate_hz)
-        n = len(frames)
+            if not frames:
+                return
+            # every frame takes its slot (an invalid one leaves a gap in the published stream)
+            mono = clock.stamp([f.sequence for f in frames], round(t_monotonic * 1e9))
+            before = time.monotonic_ns()
+            self._wall.observe(before, self.get_clock().now().nanoseconds, time.monotonic_ns())
+            stamps = self._wall.to_wall(mono)
         published = 0
         pub, rate_of = self._pub, cfg.output.rate
         msg = self._msg if self.active and pub is not None else None
         try:
-            for i, frame in enumerate(frames):
+            for frame, stamp in zip(frames, stamps, strict=True):
                 rate = rate_of(frame)
                 if not math.isfinite(rate):
                     self.invalid_frames += 1
                     continue
                 if msg is not None:
-                    # back-date within the chunk, but never before the previous sample
-                    stamp = max(now_ns - (n - 1 - i) * period_ns, self._last_stamp + 1)
-                    self._last_stamp = stamp
                     pub.publish(msg.fill(rate, stamp))
                     published += 1
         except self.PUBLISH_ERRORS as exc:
@@ -189,6 +201,7 @@ class GyroDriver(SerialDriverNode):
             "sequence_gaps": d.sequence_gaps,
             "lost_samples": d.lost_samples,
             "invalid_frames": self.invalid_frames,
+            **clock_values(self._sample_clock, self._wall),
         }
 
 

@@ -1,13 +1,17 @@
 """inclinometer_driver: Jewell DMH inclinometer -> ``inclinometer/tilt`` (sensor_msgs/Imu).
 
 Configure opens the port and sets the automatic output code (command 0x0C); activate publishes.
-Each angle report's x/y axis elevations become REP-103 roll and pitch (platform frame).
+Each angle report's x/y axis elevations become REP-103 roll and pitch (platform frame). The DMH
+angle report carries no counter, so reports are stamped on a clock of the output rate anchored to
+the arrival times, the index inferred from the elapsed time (nfs_ros/protocols/sample_clock.py):
+evenly spaced, a missing report leaves a gap while the latency varies by less than half a period.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +23,12 @@ from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import imu_from_tilt
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.protocols import jewell
+from nfs_ros.protocols.sample_clock import (
+    SampleClock,
+    SampleClockConfig,
+    WallClockMap,
+    clock_values,
+)
 from nfs_ros.transport.serial_port import SerialTransport
 
 PROTOCOLS = ("jewell_dmh",)
@@ -72,6 +82,8 @@ class InclinometerDriver(SerialDriverNode):
         self._decoder = jewell.JewellDecoder()
         self._lock = threading.Lock()
         self.bad_reports = 0
+        self._sample_clock: SampleClock | None = None
+        self._wall = WallClockMap()
 
     def read_config(self) -> None:
         self.choice("protocol", PROTOCOLS)
@@ -86,6 +98,12 @@ class InclinometerDriver(SerialDriverNode):
             rate_hz=jewell.DATA_MODE_RATES_HZ[code],
             tilt_variance=noise * noise,
         )
+        # windows of 20 reports at least: the earliest of them anchors the phase
+        self._sample_clock = SampleClock(
+            SampleClockConfig(
+                rate_hz=self.config.rate_hz, window_s=max(4.0, 20.0 / self.config.rate_hz)
+            )
+        )
 
     def expected_rate_hz(self) -> float:
         return self.config.rate_hz if self.config else 0.0
@@ -94,6 +112,9 @@ class InclinometerDriver(SerialDriverNode):
         return max(1.0, 5.0 / self.expected_rate_hz()) if self.config else 2.0
 
     def configure_device(self, transport: SerialTransport) -> None:
+        with self._lock:
+            if self._sample_clock is not None:
+                self._sample_clock.reset()
         if self.config is not None:
             transport.write(
                 jewell.encode_message(
@@ -104,16 +125,24 @@ class InclinometerDriver(SerialDriverNode):
             )
 
     def on_bytes(self, data: bytes, t_monotonic: float) -> None:
-        cfg = self.config
-        if cfg is None:
+        cfg, clock = self.config, self._sample_clock
+        if cfg is None or clock is None:
             return
-        now_ns = self.get_clock().now().nanoseconds
         with self._lock:
             messages = self._decoder.feed(data)
+            reports = [
+                m
+                for m in messages
+                if isinstance(m, jewell.AngleReport) and m.address == cfg.address
+            ]
+            if not reports:
+                return
+            mono = clock.stamp(len(reports), round(t_monotonic * 1e9))
+            before = time.monotonic_ns()
+            self._wall.observe(before, self.get_clock().now().nanoseconds, time.monotonic_ns())
+            stamps = self._wall.to_wall(mono)
         published = 0
-        for msg in messages:
-            if not isinstance(msg, jewell.AngleReport) or msg.address != cfg.address:
-                continue
+        for msg, stamp in zip(reports, stamps, strict=True):
             try:
                 roll, pitch = jewell.tilt_from_axis_angles(msg.x_deg, msg.y_deg)
             except ProtocolError as exc:
@@ -122,7 +151,7 @@ class InclinometerDriver(SerialDriverNode):
                 continue
             if self.active and self._pub is not None:
                 tilt = imu_from_tilt(
-                    roll, pitch, cfg.tilt_variance, cfg.tilt_variance, now_ns, cfg.frame_id
+                    roll, pitch, cfg.tilt_variance, cfg.tilt_variance, stamp, cfg.frame_id
                 )
                 try:
                     self._pub.publish(tilt)
@@ -140,6 +169,7 @@ class InclinometerDriver(SerialDriverNode):
             "checksum_errors": d.checksum_errors,
             "discarded_bytes": d.discarded_bytes,
             "bad_reports": self.bad_reports,
+            **clock_values(self._sample_clock, self._wall),
         }
 
 

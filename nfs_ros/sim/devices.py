@@ -112,6 +112,7 @@ class SimKvhGyro(_PtyDevice):
         data_rate_hz: int = 1000,
         rate_source: Callable[[int], float] | None = None,
         log_writes: bool = False,
+        clock_ppm: float = 0.0,
     ) -> None:
         """Create the device (call start()).
 
@@ -121,6 +122,7 @@ class SimKvhGyro(_PtyDevice):
             data_rate_hz: power-up data rate.
             rate_source: instead of the physics, rate (rad/s) of frame ``index`` (benchmarks).
             log_writes: keep (index, write time) of every frame in write_log.
+            clock_ppm: the device crystal's rate error (positive: its frames come slower).
         """
         super().__init__(path)
         self.world = world
@@ -134,6 +136,10 @@ class SimKvhGyro(_PtyDevice):
         self._gyro = self._new_gyro()
         self.frames_sent = 0
         self.write_log: list[tuple[int, float]] | None = [] if log_writes else None
+        self.clock_ppm = clock_ppm
+        self._drop = 0
+        #: with ``log_writes``: (first frame index, its monotonic sample time, period) per burst
+        self.schedule_log: list[tuple[int, float, float]] | None = [] if log_writes else None
 
     def _new_gyro(self) -> GyroOutput:
         # A new data rate needs a new noise stream; a different seed keeps it independent.
@@ -182,12 +188,19 @@ class SimKvhGyro(_PtyDevice):
             return  # the real unit ignores a bad value
         self._invalid_left = kvh.INVALID_FRAMES_AFTER_CONFIG
 
+    def drop_frames(self, n: int = 1) -> None:
+        """Fault: the next ``n`` frames are never written (their sequence numbers are used)."""
+        self._drop += n
+
     def _rates(self, n: int) -> list[float]:
         # the true rate is held over the block (10 ms at 1 kHz); the noise is per sample
         return self._gyro.run(np.full(n, self.world.gyro_rate()))[0].tolist()
 
+    def _period(self) -> float:
+        return (1.0 + self.clock_ppm * 1e-6) / self._output.data_rate_hz
+
     def _run(self) -> None:
-        period = 1.0 / self._output.data_rate_hz
+        period = self._period()
         next_t = time.monotonic()
         pending: list[float] = []
         while not self._stop.is_set():
@@ -198,7 +211,7 @@ class SimKvhGyro(_PtyDevice):
             if self._stop.is_set():
                 break
             now = time.monotonic()
-            new_period = 1.0 / self._output.data_rate_hz
+            new_period = self._period()
             if new_period != period:
                 period, next_t, pending = new_period, now + new_period, []
             if self._config_mode or self._paused.is_set() or not self.port.is_open:
@@ -221,9 +234,15 @@ class SimKvhGyro(_PtyDevice):
                 status = 0x00 if self._invalid_left > 0 else 0x04
                 self._invalid_left = max(0, self._invalid_left - 1)
                 value = self._output.field_value(rate)
-                out += kvh.encode_frame((0.0, 0.0, value), sequence=self._sequence, status=status)
+                frame = kvh.encode_frame((0.0, 0.0, value), sequence=self._sequence, status=status)
+                if self._drop > 0:
+                    self._drop -= 1
+                else:
+                    out += frame
                 self._sequence = (self._sequence + 1) % kvh.SEQUENCE_MODULUS
             t_write = time.monotonic()
+            if self.schedule_log is not None:
+                self.schedule_log.append((self.frames_sent, next_t, period))
             if self.port.write(bytes(out)) and self.write_log is not None:
                 self.write_log.extend((self.frames_sent + i, t_write) for i in range(due))
             self.frames_sent += due

@@ -69,6 +69,34 @@ def test_driver_publishes_the_earth_rate(
         probe.destroy_node()
 
 
+def test_stamps_are_evenly_spaced_and_a_dropped_frame_leaves_a_gap(
+    ros_context: Any, spinning_executor: Any, rig: SimRig
+) -> None:
+    driver = _driver(ros_context, rig.gyro.path, data_rate_hz=250)
+    probe = Node("probe", context=ros_context)
+    rates = Collector(probe, Imu, "gyro/rate")
+    spinning_executor.add(driver, probe)
+    try:
+        assert driver.start()
+        assert rates.wait_for(lambda m: len(m) >= 750)  # 3 s: past the clock's acquisition
+        start = rates.count()
+        gaps_before = int(str(driver.diagnostic_values()["stamp_gaps"]))
+        rig.gyro.drop_frames(1)
+        assert rates.wait_for(lambda m: len(m) >= start + 250)
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in rates.messages]
+        steps = [b - a for a, b in itertools.pairwise(stamps[start - 200 :])]
+        period = sorted(steps)[len(steps) // 2]
+        assert period == pytest.approx(4e6, rel=1e-3)  # the configured 250 Hz
+        gaps = [s for s in steps if s > 1.5 * period]
+        assert len(gaps) == 1 and gaps[0] == pytest.approx(2 * period, abs=2_000)
+        singles = [s for s in steps if s <= 1.5 * period]
+        assert max(singles) - min(singles) < 2_000  # evenly spaced (arrivals jitter by ms)
+        assert driver.diagnostic_values()["stamp_gaps"] == gaps_before + 1
+    finally:
+        driver.destroy_node()
+        probe.destroy_node()
+
+
 def test_port_vanishing_gives_error_then_streaming_resumes(
     ros_context: Any, spinning_executor: Any, rig: SimRig
 ) -> None:

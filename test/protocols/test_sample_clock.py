@@ -1,0 +1,116 @@
+"""Sample times from a frame counter: gaps stay gaps, spacing stays even, the anchor follows."""
+
+from __future__ import annotations
+
+import itertools
+import random
+from collections.abc import Iterable
+
+import pytest
+
+from nfs_ros.protocols.sample_clock import SampleClock, SampleClockConfig, WallClockMap
+
+RATE = 1000
+PERIOD_NS = 1e9 / RATE * (1 + 60e-6)  # the device's crystal runs 60 ppm slow
+LATENCY_NS = 400_000
+T0 = 10**12
+
+
+def _kvh_clock() -> SampleClock:
+    return SampleClock(SampleClockConfig(rate_hz=RATE, counter_modulus=128))
+
+
+def _stream(
+    clock: SampleClock,
+    frames: Iterable[tuple[int, float, int]],
+    *,
+    read_every_ns: float = 5e6,
+    counter: bool = True,
+    seed: int = 3,
+) -> dict[int, int]:
+    """Feed (index, sample time, counter) frames, read in chunks every ~``read_every_ns`` with a
+    jittery latency; returns index -> stamp."""
+    rng = random.Random(seed)
+    pending = sorted(frames, key=lambda f: f[1])
+    stamps: dict[int, int] = {}
+    read_at = pending[0][1] + LATENCY_NS
+    i = 0
+    while i < len(pending):
+        read_at += read_every_ns * rng.uniform(0.5, 1.5)
+        chunk = []
+        while i < len(pending) and pending[i][1] + LATENCY_NS <= read_at:
+            chunk.append(pending[i])
+            i += 1
+        if chunk:
+            arrival = round(read_at + rng.expovariate(1 / 50_000))
+            counters: list[int] | int = [c for _, _, c in chunk] if counter else len(chunk)
+            stamped = clock.stamp(counters, arrival)
+            stamps.update(zip((k for k, _, _ in chunk), stamped, strict=True))
+    return stamps
+
+
+def _frames(n: int, drop: Iterable[int] = (), period: float = PERIOD_NS) -> list:
+    skip = set(drop)
+    return [(k, T0 + k * period, k % 128) for k in range(n) if k not in skip]
+
+
+def test_a_dropped_frame_leaves_a_gap_and_the_spacing_stays_even() -> None:
+    clock = _kvh_clock()
+    stamps = _stream(clock, _frames(20_000, drop=(15_000, 17_000, 17_001)))
+    settled = sorted(k for k in stamps if k >= 10_000)  # the loop has converged
+    steps = [(b - a, stamps[b] - stamps[a]) for a, b in itertools.pairwise(settled)]
+    singles = [dt for dk, dt in steps if dk == 1]
+    period = sorted(singles)[len(singles) // 2]
+    assert period == pytest.approx(PERIOD_NS, abs=5)  # the crystal's error, learnt
+    assert max(abs(dt - period) for dt in singles) < 1_000  # evenly spaced: < 1 µs
+    gaps = [(dk, dt) for dk, dt in steps if dk > 1]
+    assert [dk for dk, _ in gaps] == [2, 3]
+    for dk, dt in gaps:
+        assert dt == pytest.approx(dk * period, abs=1_000)  # a gap, not a shift
+    assert (clock.gaps, clock.lost, clock.reanchors) == (2, 3, 0)
+    ordered = [stamps[k] for k in sorted(stamps)]
+    assert all(b > a for a, b in itertools.pairwise(ordered))  # from the start
+    # anchored to the earliest arrivals: late by the link's least latency, never ahead
+    late = [stamps[k] - (T0 + k * PERIOD_NS) for k in settled]
+    assert min(late) > LATENCY_NS - 10_000 and max(late) < LATENCY_NS + 150_000
+
+
+def test_an_outage_longer_than_the_counter_cycle_keeps_its_length() -> None:
+    clock = _kvh_clock()
+    stamps = _stream(clock, _frames(8000, drop=range(5000, 5300)))  # the counter alone: 44
+    assert (stamps[5300] - stamps[4999]) / PERIOD_NS == pytest.approx(301, abs=0.05)
+    assert clock.lost == 300
+
+
+def test_without_a_counter_a_missing_report_is_a_gap_from_the_elapsed_time() -> None:
+    period = 2e8 * (1 + 60e-6)  # 5 Hz, one report per read
+    clock = SampleClock(SampleClockConfig(rate_hz=5, window_s=4.0))
+    stamps = _stream(
+        clock, _frames(200, drop=(150,), period=period), read_every_ns=2e7, counter=False
+    )
+    assert (stamps[151] - stamps[149]) / period == pytest.approx(2, abs=0.02)
+    assert (stamps[149] - stamps[148]) / period == pytest.approx(1, abs=0.01)
+    assert clock.gaps == 1
+
+
+def test_a_device_that_restarts_its_counter_makes_the_clock_reanchor() -> None:
+    clock = _kvh_clock()
+    before = _frames(6000)
+    # a power cycle: 2.0173 s of silence, then the counter starts again from 0
+    restart = T0 + 6000 * PERIOD_NS + 2.0173e9
+    after = [(6000 + k, restart + k * PERIOD_NS, k % 128) for k in range(15_000)]
+    stamps = _stream(clock, before + after)
+    assert clock.reanchors == 1
+    late = [stamps[k] - t for k, t, _ in after[12_000:]]  # slewed (<= 100 ppm) or stepped
+    assert min(late) > LATENCY_NS - 50_000 and max(late) < LATENCY_NS + 150_000
+
+
+def test_wall_clock_map_follows_a_step_and_ignores_a_preempted_reading() -> None:
+    wall = WallClockMap()
+    wall.observe(1_000, 5_000_001_000, 1_000)
+    assert wall.to_wall([2_000]) == [5_000_002_000]
+    wall.observe(10_000, 5_005_010_000, 9_000_000)  # preempted between the reads: ignored
+    assert wall.to_wall([2_000]) == [5_000_002_000] and wall.steps == 0
+    for t in (20_000, 30_000):  # the clock was set 1 s ahead: seen twice, applied
+        wall.observe(t, 6_000_000_000 + t, t)
+    assert wall.to_wall([2_000]) == [6_000_002_000] and wall.steps == 1
