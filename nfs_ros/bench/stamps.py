@@ -15,6 +15,11 @@ sample time (the device's schedule). Measured:
   against the device's true period;
 - the reference: the same statistics for the subscriber's receive times (what an arrival-time
   stamp would be).
+
+On a loaded machine the simulated device itself is starved (its frames leave late, which no real
+device does), so the run also reports how late the device wrote; ``--offline`` runs the same
+analysis on the clock alone, fed by a modelled link (latency floor 0.4 ms, reads every 2.5-7.5 ms,
+0.5 % of reads stalled by ~50 ms with a 4 kB pty buffer that drops what does not fit).
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ from typing import Any
 import numpy as np
 
 from nfs_ros.bench.drivers import ChainRecord, stream_through_driver
+from nfs_ros.protocols import kvh
+from nfs_ros.protocols.sample_clock import SampleClock, SampleClockConfig
 
 TARGET_JITTER_US = 1.0
 
@@ -42,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--clock-ppm", type=float, default=40.0, help="the device crystal's rate error, ppm"
     )
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--offline", action="store_true", help="the clock alone over a modelled link"
+    )
 
 
 def _dropper(drops: int, seed: int) -> Any:
@@ -59,6 +69,53 @@ def _dropper(drops: int, seed: int) -> Any:
         stop.wait(max(0.0, t0 + duration - time.monotonic()))
 
     return during
+
+
+def offline_record(duration: float, rate: int, clock_ppm: float, drops: int, seed: int) -> Any:
+    """The sample clock alone, fed by a modelled serial link (see the module's docstring)."""
+    rng = np.random.default_rng(seed)
+    n = int(duration * rate)
+    period = 1e9 / rate * (1 + clock_ppm * 1e-6)
+    t0 = 1e12
+    sample = t0 + np.arange(n) * period
+    lost = np.zeros(n, dtype=bool)
+    lost[rng.choice(np.arange(rate * 5, n - rate * 5), drops, replace=False)] = True
+    buffer_frames = 4096 // kvh.FRAME_LEN
+    clock = SampleClock(SampleClockConfig(rate_hz=rate, counter_modulus=kvh.SEQUENCE_MODULUS))
+    latency = 0.4e6
+    index, stamps, received = [], [], []
+    k, read_at = 0, t0 + latency
+    while k < n:
+        read_at += 5e6 * rng.uniform(0.5, 1.5)
+        if rng.random() < 0.005:
+            read_at += rng.exponential(50e6)
+        j = int(np.searchsorted(sample + latency, read_at))
+        if j - k > buffer_frames:  # the pty was full: the device dropped what did not fit
+            lost[k + buffer_frames : j] = True
+        chunk = [i for i in range(k, j) if not lost[i]]
+        k = j
+        if not chunk:
+            continue
+        arrival = int(read_at + rng.exponential(50e3))
+        index += chunk
+        stamps += clock.stamp([i % kvh.SEQUENCE_MODULUS for i in chunk], arrival)
+        received += [arrival / 1e9] * len(chunk)
+    first = rate * 5  # as the end-to-end run: the first 5 s are start-up
+    return ChainRecord(
+        first_index=first,
+        last_index=n,
+        window_s=duration - 5.0,
+        driver_cpu_s=0.0,
+        device_dropped_bytes=0,
+        device_blocked_writes=0,
+        device_max_block_s=0.0,
+        index=np.array(index, dtype=np.int64),
+        received=np.array(received),
+        stamp_ns=np.array(stamps, dtype=np.int64),
+        write_log={},
+        schedule_log=[(0, t0 / 1e9, period / 1e9)],
+        wall_minus_monotonic_ns=0,
+    )
 
 
 def _true_sample_times(r: ChainRecord, index: np.ndarray) -> np.ndarray:
@@ -96,6 +153,8 @@ def analyse(r: ChainRecord, rate: int) -> dict[str, Any]:
     true_period_ns = 1e9 * float(np.median(np.diff(truth_s)[single]))
     recv_dev = np.diff(received)[single] * 1e9 - period_ns
     dup = int(window.sum() - np.unique(index).size)
+    written = np.array([r.write_log.get(int(i), np.nan) for i in index]) if r.write_log else None
+    late_ms = (written - truth_s) * 1e3 if written is not None else np.zeros(1)
     return {
         "rate_hz": rate,
         "duration_s": r.window_s,
@@ -116,32 +175,41 @@ def analyse(r: ChainRecord, rate: int) -> dict[str, Any]:
         "stamp_minus_sample_trend_us": trend_us,
         "reference_arrival_jitter_max_us": float(np.max(np.abs(recv_dev)) / 1e3),
         "reference_arrival_jitter_std_us": float(np.std(recv_dev) / 1e3),
+        "device_write_late_p99_ms": float(np.nanpercentile(late_ms, 99)),
+        "device_write_late_max_ms": float(np.nanmax(late_ms)),
     }
 
 
 def run(args: argparse.Namespace) -> int:
     """``./nfs bench stamps``."""
-    record = stream_through_driver(
-        args.duration,
-        args.rate,
-        clock_ppm=args.clock_ppm,
-        during=_dropper(args.drops, args.seed),
-    )
+    if args.offline:
+        record = offline_record(
+            args.duration + 5.0, args.rate, args.clock_ppm, args.drops, args.seed
+        )
+    else:
+        record = stream_through_driver(
+            args.duration,
+            args.rate,
+            clock_ppm=args.clock_ppm,
+            during=_dropper(args.drops, args.seed),
+        )
     result = analyse(record, args.rate)
+    result["mode"] = "offline (modelled link)" if args.offline else "end to end"
     result["clock_ppm"] = args.clock_ppm
     result["drops_injected"] = args.drops
     result["targets_met"] = {
         f"spacing_jitter_max_us < {TARGET_JITTER_US}": result["spacing_jitter_max_us"]
         < TARGET_JITTER_US,
         "every gap detected": result["every_gap_detected"]
+        and result["gap_lengths_match"]
         and result["gaps_in_indices"] >= args.drops,
     }
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
     print(
-        f"Sample stamps at {args.rate} Hz over {result['duration_s']:.0f} s, device clock "
-        f"{args.clock_ppm:+.0f} ppm, {args.drops} frames dropped"
+        f"Sample stamps ({result['mode']}) at {args.rate} Hz over {result['duration_s']:.0f} s, "
+        f"device clock {args.clock_ppm:+.0f} ppm, {args.drops} frames dropped"
     )
     rows = [
         ("frames in window / received", f"{result['frames_in_window']:,} / "
@@ -158,6 +226,8 @@ def run(args: argparse.Namespace) -> int:
         ("stamp - true sample time", f"{result['stamp_minus_sample_min_us']:.0f} .. "
          f"{result['stamp_minus_sample_max_us']:.0f} µs, trend "
          f"{result['stamp_minus_sample_trend_us']:+.1f} µs over the window"),
+        ("simulated device wrote late", f"p99 {result['device_write_late_p99_ms']:.1f} ms, max "
+         f"{result['device_write_late_max_ms']:.1f} ms   (the machine's load; 0 on hardware)"),
     ]  # fmt: skip
     for name, value in rows:
         print(f"  {name:<30} {value}")

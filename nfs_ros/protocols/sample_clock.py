@@ -18,8 +18,9 @@ error:
   arrival, then the period is set from the second window's phase error (and the phase steps
   again); the stamps of these first seconds are not yet evenly spaced;
 - dropped frames: the counter says how many; stamps leave that gap, the spacing is unchanged;
-- an outage longer than half the counter's cycle (64 frames for the KVH's 0..127): the number of
-  lost frames is the counter's alias nearest to the elapsed host time;
+- an outage longer than half the counter's cycle (64 frames for the KVH's 0..127) where the
+  counter jumped: the number of lost frames is the counter's alias nearest to the elapsed host
+  time (a counter that continues without a jump is no loss, however late the frames come);
 - a chunk that arrives before its stamp by more than ``reanchor_s``, or two windows in a row whose
   earliest arrival is later than the stamps by more: the clock re-anchors (one phase step,
   counted); smaller errors are slewed;
@@ -188,10 +189,11 @@ class SampleClock:
             d = (c - prev) % m if m else 1
             steps.append(d or m)  # the same counter again: a whole cycle lost
             prev = c
-        # whole counter cycles lost in an outage: the alias nearest to the host's elapsed time
-        extra = round((elapsed - sum(steps)) / m) if m else 0
-        if extra > 0:
-            at = next((i for i, s in enumerate(steps) if s != 1), 0)
+        # whole counter cycles lost where the counter jumped: the alias nearest to the elapsed
+        # host time (a contiguous counter is taken as no loss: a late device, not a lost cycle)
+        at = next((i for i, s in enumerate(steps) if s != 1), None)
+        extra = round((elapsed - sum(steps)) / m) if m and at is not None else 0
+        if at is not None and extra > 0:
             steps[at] += extra * m
         return steps
 
