@@ -1,20 +1,24 @@
-"""`./nfs bench accuracy`: Monte Carlo accuracy of every scheme against the bounds.
+"""`./nfs bench accuracy`: the estimators against the physics world, cell by cell.
 
-Dwell means are drawn directly from the noise statistics (white noise N²/T per dwell, the
-bias-instability and rate-random-walk covariance of the dwell means from
-core.model.bias_mean_covariance, the batch-means variance estimate as a scaled χ² with 15
-degrees of freedom); test/core/test_core_accuracy_mc.py shows that this agrees with the
-sample-level simulator. Every row then goes through core.estimators.solve_batch, the code that
-serves solve().
+Every fix is simulated sample by sample in the physics world (nfs_ros.sim.physics: rotation
+matrices of a tilted base, turntable and sensitive axis, coloured gyro noise, inclinometer on the
+platform), cut into dwells by core.accumulator.DwellAccumulator with the segmenter's floors, and
+solved by core.estimators (batch_input + solve_batch: the code under solve(), which the
+orchestrator and replay call). Nothing here uses the estimator's measurement model.
 
-Two configurations per gyro grade:
-- ``white``: ARW only, level base, exact encoder, known latitude and scale: efficiency against
-  the Cramér–Rao bound of the schedule (numeric Fisher information for γ and a constant bias;
-  for the two-position schemes the main dwells only, since the quadrant dwell only picks the
-  sign).
-- ``all``: every source of the error model active at once (bias instability, rate random walk,
-  scale factor, base tilt with a per-position inclinometer error, indexing, latitude error):
-  mean NEES, 95 % coverage, wrong-quadrant share.
+Sections:
+- ``white``: ARW only, level base, exact encoder, known latitude and scale. Efficiency = pooled
+  Cramér–Rao bound / pooled RMS (CRB of γ and a constant bias with the Earth-rate magnitude known,
+  every dwell, numeric Fisher information); rms/ref against the absolute bound N/(Ω_h√T); the
+  time to reach a target σ against the Cramér–Rao minimum (N/(Ω_h σ))².
+- ``all``: every source the error model has a parameter for, drawn per fix: bases tilted up to
+  the tilt guard in any direction, bias instability, rate random walk, linear drift, scale factor,
+  inclinometer noise, per-stop repeatability and bias, indexing, encoder zero, latitude error,
+  axis elevation misalignment, stage ringing. NEES and 95 % coverage per cell (heading × latitude):
+  pooled, the worst cell, and how many cells fall outside [0.8, 1.25] and [90, 98] %.
+- ``long``: 300 s and 900 s dwells per position, KVH grade with bias instability (all sources).
+- ``geometry``: noise-free fixes on bases tilted up to tilt.limit_deg: the largest heading error
+  against 0.1 σ of a navigation-grade fix of the same schedule.
 """
 
 from __future__ import annotations
@@ -22,321 +26,547 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from nfs_ros.core.estimators import BatchInput, solve_batch
-from nfs_ros.core.model import bias_mean_covariance
-from nfs_ros.core.schemes import plan
-from nfs_ros.core.types import SCHEMES, ErrorModel
+from nfs_ros.core.config import PARAM_SPECS, OrchestratorConfig
+from nfs_ros.core.estimators import (
+    BatchInput,
+    BatchResult,
+    batch_input,
+    fix_from_batch,
+    solve_batch,
+)
+from nfs_ros.core.schemes import plan, plan_adaptive_fine
+from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.core.types import SCHEMES, Dwell
 from nfs_ros.core.units import (
     EARTH_RATE,
+    deg_per_h_per_sqrt_h_to_rad_per_s_per_sqrt_s,
     deg_per_h_to_rad_per_s,
     deg_per_sqrt_h_to_rad_per_sqrt_s,
-    wrap_2pi,
     wrap_pi,
 )
+from nfs_ros.sim.physics import BaseTilt, FixRun, GyroSimConfig, InclinometerSimConfig, Rig
+from nfs_ros.sim.stage import TurntableSimConfig
 
 Array = NDArray[np.float64]
 
 HEADINGS_DEG = tuple(range(0, 360, 15))
-LATITUDES_DEG = (-45.0, 0.0, 30.0, 45.0, 60.0, 70.0)
+LATITUDES_DEG = (0.0, 30.0, 60.0, 75.0)
 GRADES = {  # name: (ARW °/√h, bias instability °/h, rate random walk °/h/√h)
     "nav": (0.002, 0.005, 0.0005),
     "kvh": (0.012, 0.05, 0.005),
 }
 TOTAL_TIME = 300.0  # s of dwelling per fix, every scheme
-GAP = 10.0  # s between dwells (move + settle)
-BATCH_DOF = 15
 MULTI_POSITIONS = 6
-ALL_SOURCES = {
+SETTLE = 2.0  # s after arrival (the orchestrator's default settle_time)
+NEES_BAND = (0.8, 1.25)
+COVERAGE_BAND = (0.90, 0.98)
+TARGET_SIGMA_DEG = 0.1  # for the time-to-target figure (commercial north finders: 0.05-0.1°)
+Z95 = 1.959964
+#: The error model's 1σ sources for "all" (contract parameter names). A name the orchestrator
+#: does not know (yet) is neither simulated nor handed to the error model.
+ALL_SOURCES: dict[str, float] = {
     "latitude_sigma_deg": 0.01,
-    "scale_factor_error_ppm": 300.0,
-    "tilt_sigma_deg": 0.003,
-    "index_sigma_deg": 0.003,
-    "base_tilt_deg": 0.5,
+    "gyro.scale_factor_error_ppm": 300.0,
+    "tilt.sigma_deg": 0.003,
+    "turntable.index_sigma_deg": 0.003,
+    "tilt.bias_sigma_deg": 0.003,
+    "tilt.scale_factor_error_ppm": 2000.0,
+    "turntable.zero_sigma_deg": 0.003,
+    "gyro.drift_rate_sigma_deg_per_h_per_h": 0.02,
 }
-GROSS_DEG = 1.0
+INCLINOMETER_NOISE_DEG = 0.002  # per reading
+INCLINOMETER_HZ = 1.0
+AXIS_ELEVATION_SIGMA_DEG = 0.05  # a constant along the normal: the bias absorbs it
+TURN_ON_BIAS_DEG_PER_H = 0.5
+STAGE = TurntableSimConfig(
+    max_rate=math.radians(30.0),
+    acceleration=math.radians(60.0),
+    settle_time=0.2,
+    ringing_amplitude=5e-6,
+    ringing_frequency=8.0,
+    ringing_decay=0.2,
+)
 
 
 def dwell_time_for(scheme: str) -> float:
     """dwell_time that makes the scheme dwell TOTAL_TIME in all (quadrant dwell included)."""
-    plans = plan(scheme, 1.0, positions=MULTI_POSITIONS)
-    per_unit = sum(p.dwell for p in plans) + (2.0 if scheme == "adaptive" else 0.0)
-    return TOTAL_TIME / per_unit
+    per_unit = sum(p.dwell for p in plan(scheme, 1.0, positions=MULTI_POSITIONS))
+    return TOTAL_TIME / (per_unit + (2.0 if scheme == "adaptive" else 0.0))
 
 
-@dataclass
-class Row:
-    """One table row."""
+def known(name: str) -> bool:
+    """The orchestrator has this error-model parameter."""
+    return name in PARAM_SPECS
 
-    scheme: str
+
+@dataclass(frozen=True)
+class Setting:
+    """What one batch of fixes simulates."""
+
     grade: str
-    config: str
-    runs: int
-    rms_deg: float
-    bound_deg: float
-    efficiency: float
-    ref_ratio: float
-    nees: float
-    nees_reliable: float
-    coverage: float
-    wrong_quadrant: float
-    unreliable: float
-    mean_sigma_deg: float
+    sources: dict[str, float]  # contract parameter -> 1σ (only known names)
+    tilt_max_deg: float  # base tilt magnitude drawn uniformly in [0, this]
+    colored: bool  # bias instability, RRW (and drift when the error model has it)
+    noise: bool = True  # False: noise-free (geometry section)
+
+    def config(self) -> OrchestratorConfig:
+        """The orchestrator's parameters of this setting (the error model the fix is solved
+        with, the segmenter's floors)."""
+        arw, bi, rrw = GRADES[self.grade]
+        values: dict[str, Any] = {
+            "gyro.arw_deg_per_sqrt_h": arw,
+            "gyro.bias_instability_deg_per_h": bi if self.colored else 0.0,
+            "gyro.rate_random_walk_deg_per_h_per_sqrt_h": rrw if self.colored else 0.0,
+            "settle_time": SETTLE,
+        }
+        for name in ALL_SOURCES:
+            if known(name):
+                values[name] = self.sources.get(name, 0.0)
+        return OrchestratorConfig.from_mapping(values)
 
 
-def _timing(scheme: str, dwell: float) -> tuple[Array, Array, list[str], Array]:
-    ps = plan(scheme, dwell, positions=MULTI_POSITIONS)
-    roles = [p.role for p in ps]
-    durs = [p.dwell for p in ps]
-    if scheme == "adaptive":
-        roles += ["fine", "fine"]
-        durs += [dwell, dwell]
-    t0, t1, t = [], [], 0.0
-    for d in durs:
-        t += GAP
-        t0.append(t)
-        t += d
-        t1.append(t)
-    return np.array(t0), np.array(t1), roles, np.array([p.angle for p in ps])
+def _sigma(setting: Setting, name: str) -> float:
+    return setting.sources.get(name, 0.0) if known(name) else 0.0
 
 
-def _fisher_bound(gamma: Array, theta: Array, dur: Array, omh: Array, arw: float) -> Array:
-    """CRB of γ with an unknown constant bias, white noise: rows (R,), (R,n)."""
-    w = dur / arw**2
-    dg = -omh[:, None] * np.sin(gamma[:, None] - theta)
-    f_gg = (w * dg * dg).sum(axis=1)
-    f_gb = (w * dg).sum(axis=1)
-    f_bb = w.sum(axis=1)
-    det = f_gg * f_bb - f_gb**2
-    with np.errstate(divide="ignore"):
-        ok = (f_gg > 1e-6 * f_bb * omh**2) & (det > 1e-9 * f_gg * f_bb)
-        return np.where(ok, np.sqrt(f_bb / np.maximum(det, 1e-300)), np.inf)
+def _stack(inputs: Sequence[BatchInput]) -> BatchInput:
+    """Rows of many one-fix BatchInputs as one (per-fix arrays concatenated, layout shared)."""
+    out: dict[str, Any] = {}
+    for f in fields(BatchInput):
+        values = [getattr(b, f.name) for b in inputs]
+        first = values[0]
+        if isinstance(first, np.ndarray) and first.dtype != bool and first.shape[:1] == (1,):
+            out[f.name] = np.concatenate(values, axis=0)
+        else:
+            out[f.name] = first
+    return BatchInput(**out)
 
 
-def _simulate(
-    scheme: str, grade: str, config: str, lat_deg: float, runs: int, rng: np.random.Generator
+def solve_many(
+    scheme: str, fixes: Sequence[Sequence[Dwell]], latitudes: Array, config: OrchestratorConfig
+) -> BatchResult:
+    """solve() for many fixes of one layout in one solve_batch call."""
+    inputs = [
+        batch_input(d, float(lat), scheme) for d, lat in zip(fixes, latitudes, strict=True)
+    ]
+    return solve_batch(scheme, _stack(inputs), config.error_model())
+
+
+def _floors(config: OrchestratorConfig) -> tuple[float, float]:
+    # the dwell statistics exactly as the orchestrator's and replay's segmenter finish them
+    return DwellSegmenter.for_config(config)._floors
+
+
+def simulate_cell(
+    scheme: str,
+    heading_deg: float,
+    latitude_deg: float,
+    runs: int,
+    setting: Setting,
+    rng: np.random.Generator,
+    *,
+    rate_hz: float,
+    dwell: float | None = None,
+    tilts: tuple[Array, Array] | None = None,
 ) -> dict[str, Array]:
-    arw_d, bi_d, rrw_d = GRADES[grade]
-    allsrc = config == "all"
-    arw = deg_per_sqrt_h_to_rad_per_sqrt_s(arw_d)
-    bi = deg_per_h_to_rad_per_s(bi_d) if allsrc else 0.0
-    rrw = deg_per_h_to_rad_per_s(rrw_d) / 60.0 if allsrc else 0.0
-    src = ALL_SOURCES if allsrc else dict.fromkeys(ALL_SOURCES, 0.0)
-    errors = ErrorModel.from_params(
-        src["latitude_sigma_deg"],
-        arw_d,
-        bi_d if allsrc else 0.0,
-        src["scale_factor_error_ppm"],
-        src["tilt_sigma_deg"],
-        src["index_sigma_deg"],
-        rrw_d if allsrc else 0.0,
+    """``runs`` fixes of one cell through the physics and the estimator; base tilts drawn
+    uniformly up to the setting's maximum in any direction, or ``tilts`` (magnitude, direction)."""
+    arw_d, bi_d, rrw_d = GRADES[setting.grade]
+    gamma, phi = math.radians(heading_deg), math.radians(latitude_deg)
+    cfg = setting.config()
+    d2r = math.radians
+    r = runs
+    if tilts is None:
+        tilts = rng.uniform(0.0, d2r(setting.tilt_max_deg), r), rng.uniform(0, 2 * math.pi, r)
+    base = BaseTilt.from_tilt(*tilts)
+    elevation = rng.standard_normal(r) * d2r(AXIS_ELEVATION_SIGMA_DEG) * setting.noise
+    rig = Rig(np.full(r, gamma), phi, base, (np.zeros(r), elevation))
+    gyro = GyroSimConfig(
+        arw=deg_per_sqrt_h_to_rad_per_sqrt_s(arw_d) * setting.noise,
+        bias_instability=deg_per_h_to_rad_per_s(bi_d) * setting.colored * setting.noise,
+        rate_random_walk=deg_per_h_per_sqrt_h_to_rad_per_s_per_sqrt_s(rrw_d)
+        * setting.colored
+        * setting.noise,
+        rate_hz=rate_hz,
     )
-    dwell = dwell_time_for(scheme)
-    t0, t1, roles, planned = _timing(scheme, dwell)
-    n = t0.size
-    dur = t1 - t0
-    gam = np.repeat(np.radians(np.array(HEADINGS_DEG, dtype=float)), runs)
-    r = gam.size
-    phi = math.radians(lat_deg)
-    phi_used = phi + rng.standard_normal(r) * errors.latitude_sigma
-    s = rng.standard_normal(r) * errors.scale_factor_sigma
-    tilt = math.radians(src["base_tilt_deg"])
-    b_roll, b_pitch = rng.standard_normal(r) * tilt, rng.standard_normal(r) * tilt
-    cb = bias_mean_covariance(t0, t1, bi, rrw)
-    chol = np.linalg.cholesky(cb + 1e-40 * np.eye(n)) if (bi or rrw) else np.zeros((n, n))
-    bias = 1e-5 * rng.standard_normal(r)[:, None] + rng.standard_normal((r, n)) @ chol.T
-    white = rng.standard_normal((r, n)) * arw / np.sqrt(dur)
-    rate_var = arw**2 / dur * rng.chisquare(BATCH_DOF, (r, n)) / BATCH_DOF
-    idx_err = rng.standard_normal((r, n)) * errors.index_sigma
-    tilt_err = rng.standard_normal((r, n)) * errors.tilt_sigma
-    main = np.array([ro == "main" for ro in roles])
-    quad = np.array([ro == "quadrant" for ro in roles])
-    if scheme not in ("two_position", "symmetric_two_position"):
-        main, quad = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
-
-    def rates(theta: Array) -> tuple[Array, Array]:
-        th_true = theta + idx_err
-        a_true = np.arcsin(
-            -np.cos(th_true) * np.sin(b_pitch)[:, None]
-            + np.sin(th_true) * (np.sin(b_roll) * np.cos(b_pitch))[:, None]
-        )
-        e = (
-            (1 + s[:, None])
-            * EARTH_RATE
-            * (
-                math.cos(phi) * np.cos(a_true) * np.cos(gam[:, None] - th_true)
-                + math.sin(phi) * np.sin(a_true)
-            )
-        )
-        return e + bias + white, a_true + tilt_err
-
-    def batch(theta: Array, u: Array, alpha: Array, k: int) -> BatchInput:
-        return BatchInput(
-            theta=theta[:, :k],
-            rate=u[:, :k],
-            alpha=alpha[:, :k],
-            t_start=np.tile(t0[:k], (r, 1)),
-            t_end=np.tile(t1[:k], (r, 1)),
-            rate_var=rate_var[:, :k],
-            tilt_var=np.zeros((r, k)),
-            latitude=phi_used,
-            main=main[:k],
-            quadrant=quad[:k],
-        )
-
-    theta = np.tile(np.concatenate([planned, np.zeros(n - planned.size)]), (r, 1))
+    drift_sigma = deg_per_h_to_rad_per_s(_sigma(setting, "gyro.drift_rate_sigma_deg_per_h_per_h"))
+    incl = InclinometerSimConfig(
+        noise=d2r(INCLINOMETER_NOISE_DEG) * setting.noise, bias_roll=0.0, bias_pitch=0.0,
+        rate_hz=INCLINOMETER_HZ,
+    )
+    stage = replace(
+        STAGE,
+        index_sigma=d2r(_sigma(setting, "turntable.index_sigma_deg")),
+        zero_offset=0.0,
+    )
+    zero = rng.standard_normal(r) * d2r(_sigma(setting, "turntable.zero_sigma_deg"))
+    tilt_bias = rng.standard_normal((2, r)) * d2r(_sigma(setting, "tilt.bias_sigma_deg"))
+    run = FixRun(
+        rig,
+        gyro,
+        rng,
+        runs=r,
+        inclinometer=incl,
+        turntable=stage,
+        gyro_bias=rng.standard_normal(r) * deg_per_h_to_rad_per_s(TURN_ON_BIAS_DEG_PER_H),
+        gyro_drift=rng.standard_normal(r) * drift_sigma / 3600.0,
+        scale_factor_error=rng.standard_normal(r)
+        * 1e-6
+        * _sigma(setting, "gyro.scale_factor_error_ppm"),
+        floors=_floors(cfg),
+        zero_offset=zero,
+        tilt_bias=(tilt_bias[0], tilt_bias[1]),
+        tilt_scale=rng.standard_normal(r) * 1e-6 * _sigma(setting, "tilt.scale_factor_error_ppm"),
+        tilt_repeatability=d2r(_sigma(setting, "tilt.sigma_deg")),
+    )
+    lat_used = phi + rng.standard_normal(r) * d2r(_sigma(setting, "latitude_sigma_deg"))
+    d = dwell if dwell is not None else dwell_time_for(scheme)
+    fixes = run.visit_plan(plan(scheme, d, positions=MULTI_POSITIONS), settle=SETTLE)
     if scheme == "adaptive":
-        u, alpha = rates(theta)
-        coarse = solve_batch("four_position", batch(theta, u, alpha, 4), errors)
-        east = wrap_2pi(coarse.azimuth - math.pi / 2)
-        theta[:, 4], theta[:, 5] = east, wrap_2pi(east + math.pi)
-    u, alpha = rates(theta)
-    res = solve_batch(scheme, batch(theta, u, alpha, n), errors)
-    err = wrap_pi(res.azimuth - gam)
-    omh = np.full(r, EARTH_RATE * math.cos(phi))
-    use = main if scheme in ("two_position", "symmetric_two_position") else np.ones(n, bool)
-    bound = _fisher_bound(gam, theta[:, use], np.tile(dur[use], (r, 1)), omh, arw)
-    ref = arw / (EARTH_RATE * math.cos(phi) * math.sqrt(dur.sum()))
+        coarse = solve_many("four_position", fixes, lat_used, cfg)
+        fine = [
+            plan_adaptive_fine(fix_from_batch(coarse, i, "four_position", lat_used[i], f), d)
+            for i, f in enumerate(fixes)
+        ]
+        angles = np.array([[p.angle for p in f] for f in fine])
+        more = run.visit(angles, [d, d], ["fine", "fine"], settle=SETTLE)
+        fixes = [a + b for a, b in zip(fixes, more, strict=True)]
+    res = solve_many(scheme, fixes, lat_used, cfg)
+    theta = np.array([[x.angle for x in f] for f in fixes]) + zero[:, None]
+    dur = np.array([[x.duration for x in f] for f in fixes])
+    omh = EARTH_RATE * math.cos(phi)
+    arw = deg_per_sqrt_h_to_rad_per_sqrt_s(arw_d)
     return {
-        "err": err,
-        "var": res.variance,
-        "bound": bound,
-        "ref": np.full(r, ref),
-        "reliable": res.reliable.astype(float),
-        "gamma": gam,
+        "err": np.asarray(wrap_pi(res.azimuth - gamma)),
+        "var": np.asarray(res.variance),
+        "valid": np.asarray(res.valid, dtype=float),
+        "reliable": np.asarray(res.reliable, dtype=float),
+        "bound": _crb(gamma, theta, dur, omh, arw),
+        "ref": np.full(r, arw / (omh * math.sqrt(dur.sum(axis=1).mean()))),
+        "time": np.full(r, run.samples / rate_hz),
     }
 
 
-def run_bench(runs: int, seed: int, schemes: tuple[str, ...]) -> tuple[list[Row], dict]:
-    """Every scheme × grade × configuration over all headings and latitudes."""
+def _crb(gamma: float, theta: Array, dur: Array, omh: float, arw: float) -> Array:
+    """CRB of γ with an unknown constant bias, white noise, every dwell: rows (R,)."""
+    w = dur / arw**2
+    dg = -omh * np.sin(gamma - theta)
+    f_gg, f_gb, f_bb = (w * dg * dg).sum(axis=1), (w * dg).sum(axis=1), w.sum(axis=1)
+    det = f_gg * f_bb - f_gb**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(det > 1e-12 * f_gg * f_bb, np.sqrt(f_bb / det), np.inf)
+
+
+# ---- summaries -------------------------------------------------------------------------------
+
+
+def _cells_summary(cells: dict[tuple[float, float], dict[str, Array]]) -> dict[str, Any]:
+    """Pooled and per-cell NEES/coverage (valid fixes), worst cells, counts outside the bands."""
+    per: list[dict[str, Any]] = []
+    pooled: dict[str, list[NDArray[Any]]] = {k: [] for k in ("e2", "var", "cov", "rel", "valid")}
+    for (h, lat), d in sorted(cells.items()):
+        ok = d["valid"] > 0.5
+        e2, var = d["err"][ok] ** 2, d["var"][ok]
+        cover = np.abs(d["err"][ok]) <= Z95 * np.sqrt(var)
+        rel = d["reliable"][ok] > 0.5
+        per.append(
+            {
+                "heading_deg": h,
+                "latitude_deg": lat,
+                "runs": int(ok.size),
+                "refused": float(1 - ok.mean()),
+                "nees": float(np.mean(e2 / var)) if ok.any() else math.nan,
+                "nees_reliable": float(np.mean((e2 / var)[rel])) if rel.any() else math.nan,
+                "coverage": float(np.mean(cover)) if ok.any() else math.nan,
+                "unreliable": float(1 - rel.mean()) if ok.any() else math.nan,
+                "rms_deg": math.degrees(math.sqrt(float(np.mean(e2)))) if ok.any() else math.nan,
+                "sigma_deg": math.degrees(math.sqrt(float(np.mean(var))))
+                if ok.any()
+                else math.nan,
+            }
+        )
+        pooled["e2"].append(e2)
+        pooled["var"].append(var)
+        pooled["cov"].append(cover)
+        pooled["rel"].append(rel)
+        pooled["valid"].append(ok)
+    e2, var = np.concatenate(pooled["e2"]), np.concatenate(pooled["var"])
+    rel = np.concatenate(pooled["rel"])
+    nees = np.array([c["nees"] for c in per])
+    cov = np.array([c["coverage"] for c in per])
+    worst_nees = per[int(np.nanargmax(np.abs(np.log(nees))))]
+    worst_cov = per[int(np.nanargmax(np.abs(cov - 0.95)))]
+    runs = per[0]["runs"]
+    return {
+        "cells": per,
+        "nees": float(np.mean(e2 / var)),
+        "nees_reliable": float(np.mean((e2 / var)[rel])) if rel.any() else math.nan,
+        "coverage": float(np.mean(np.concatenate(pooled["cov"]))),
+        "unreliable": float(1 - rel.mean()),
+        "refused": float(1 - np.concatenate(pooled["valid"]).mean()),
+        "rms_deg": math.degrees(math.sqrt(float(np.mean(e2)))),
+        "worst_nees": worst_nees,
+        "worst_coverage": worst_cov,
+        "cells_nees_out": int(
+            np.sum((nees < NEES_BAND[0]) | (nees > NEES_BAND[1]) | np.isnan(nees))
+        ),
+        "cells_coverage_out": int(
+            np.sum((cov < COVERAGE_BAND[0]) | (cov > COVERAGE_BAND[1]) | np.isnan(cov))
+        ),
+        "cell_count": len(per),
+        "chance_band": _chance_band(runs),
+        "chance_outside": [len(per) * p for p in _chance_outside(runs)],
+    }
+
+
+def _chance_band(runs: int) -> tuple[float, float]:
+    """2.5/97.5 % quantiles of a cell's mean NEES for a perfectly calibrated estimator
+    (χ²_runs / runs), to read the per-cell figures against."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(0.025, runs) / runs), float(chi2.ppf(0.975, runs) / runs)
+
+
+def _chance_outside(runs: int) -> tuple[float, float]:
+    """Probability that a perfectly calibrated cell of ``runs`` fixes falls outside the NEES band
+    and outside the coverage band by chance alone (χ² and binomial)."""
+    from scipy.stats import binom, chi2
+
+    nees = chi2.cdf(NEES_BAND[0] * runs, runs) + chi2.sf(NEES_BAND[1] * runs, runs)
+    lo, hi = math.ceil(COVERAGE_BAND[0] * runs), math.floor(COVERAGE_BAND[1] * runs)
+    cover = binom.cdf(lo - 1, runs, 0.95) + binom.sf(hi, runs, 0.95)
+    return float(nees), float(cover)
+
+
+@dataclass
+class SchemeReport:
+    """Everything measured for one scheme."""
+
+    scheme: str
+    white: dict[str, Any]
+    all_sources: dict[str, Any]
+    long: dict[str, float]
+    geometry: dict[str, float]
+
+
+def _white(scheme: str, runs: int, rng: np.random.Generator, rate_hz: float) -> dict[str, Any]:
+    setting = Setting("kvh", {}, 0.0, colored=False)
+    parts = [
+        simulate_cell(scheme, h, lat, runs, setting, rng, rate_hz=rate_hz)
+        for lat in LATITUDES_DEG
+        for h in HEADINGS_DEG
+    ]
+    d = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    ok = d["valid"] > 0.5
+    e2, b = d["err"][ok] ** 2, d["bound"][ok]
+    finite = np.isfinite(b)
+    rms = math.sqrt(float(np.mean(e2)))
+    bound = math.sqrt(float(np.mean(b[finite] ** 2))) if finite.any() else math.inf
+    ref = math.sqrt(float(np.mean(d["ref"][ok] ** 2)))
+    ratio = rms / ref
+    # time to a target σ: T ∝ 1/σ² for white noise; CR minimum (N/(Ω_h σ))² at φ = 45°
+    arw = deg_per_sqrt_h_to_rad_per_sqrt_s(GRADES["kvh"][0])
+    omh45 = EARTH_RATE * math.cos(math.radians(45.0))
+    t_min = (arw / (omh45 * math.radians(TARGET_SIGMA_DEG))) ** 2
+    overhead = float(np.mean(d["time"])) - TOTAL_TIME
+    return {
+        "runs": int(ok.sum()),
+        "rms_deg": math.degrees(rms),
+        "bound_deg": math.degrees(bound),
+        "efficiency": bound / rms,
+        "rms_over_ref": ratio,
+        "nees": float(np.mean(e2 / d["var"][ok])),
+        "time_factor": ratio**2,
+        "t_min_s": t_min,
+        "t_needed_s": t_min * ratio**2,
+        "t_total_s": t_min * ratio**2 + overhead,
+    }
+
+
+def _all(
+    scheme: str, grade: str, runs: int, rng: np.random.Generator, rate_hz: float
+) -> dict[str, Any]:
+    limit = float(OrchestratorConfig.from_mapping({}).tilt_limit_deg)
+    setting = Setting(grade, dict(ALL_SOURCES), 0.95 * limit, colored=True)
+    cells = {
+        (float(h), float(lat)): simulate_cell(scheme, h, lat, runs, setting, rng, rate_hz=rate_hz)
+        for lat in LATITUDES_DEG
+        for h in HEADINGS_DEG
+    }
+    return _cells_summary(cells)
+
+
+def _long(scheme: str, runs: int, rng: np.random.Generator, rate_hz: float) -> dict[str, float]:
+    limit = float(OrchestratorConfig.from_mapping({}).tilt_limit_deg)
+    setting = Setting("kvh", dict(ALL_SOURCES), 0.95 * limit, colored=True)
+    out: dict[str, float] = {}
+    for dwell in (300.0, 900.0):
+        cells = {
+            (float(h), 45.0): simulate_cell(
+                scheme, h, 45.0, runs, setting, rng, rate_hz=rate_hz, dwell=dwell
+            )
+            for h in range(0, 360, 30)
+        }
+        s = _cells_summary(cells)
+        out[f"nees_{dwell:g}s"] = s["nees"]
+        out[f"coverage_{dwell:g}s"] = s["coverage"]
+    return out
+
+
+def _geometry(scheme: str, rng: np.random.Generator, rate_hz: float) -> dict[str, float]:
+    """Noise-free fixes, bases tilted up to the guard: max |error| / (0.1 σ of a nav fix)."""
+    limit = float(OrchestratorConfig.from_mapping({}).tilt_limit_deg)
+    worst, worst_deg = 0.0, 0.0
+    for tilt in (limit / 3, 2 * limit / 3, limit):
+        setting = Setting("nav", {}, tilt, colored=False, noise=False)
+        for lat in LATITUDES_DEG:
+            for h in range(0, 360, 15):
+                directions = np.linspace(0.0, 2 * math.pi, 8, endpoint=False)
+                d = simulate_cell(
+                    scheme, float(h), lat, 8, setting, rng, rate_hz=rate_hz,
+                    tilts=(np.full(8, math.radians(tilt)), directions),
+                )
+                ok = d["valid"] > 0.5
+                if not ok.any():
+                    continue
+                ratio = np.abs(d["err"][ok]) / (0.1 * np.sqrt(d["var"][ok]))
+                worst = max(worst, float(ratio.max()))
+                worst_deg = max(worst_deg, math.degrees(float(np.abs(d["err"][ok]).max())))
+    return {"max_error_over_tenth_sigma": worst, "max_error_deg": worst_deg}
+
+
+def run_bench(
+    schemes: Sequence[str],
+    runs: int,
+    seed: int,
+    rate_hz: float,
+    long_runs: int,
+    grade: str,
+    progress: Callable[[str], None] = lambda _s: None,
+) -> list[SchemeReport]:
+    """Every section for every scheme."""
     rng = np.random.default_rng(seed)
-    rows: list[Row] = []
-    curves: dict = {}
+    out = []
     for scheme in schemes:
-        for grade in GRADES:
-            for config in ("white", "all"):
-                parts = [_simulate(scheme, grade, config, lat, runs, rng) for lat in LATITUDES_DEG]
-                d = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-                curves[(scheme, grade, config)] = d
-                rows.append(_summarise(scheme, grade, config, runs, d))
-    return rows, curves
+        progress(f"{scheme}: white")
+        white = _white(scheme, max(2, runs // 4), rng, rate_hz)
+        progress(f"{scheme}: all sources")
+        allsrc = _all(scheme, grade, runs, rng, rate_hz)
+        progress(f"{scheme}: long dwells")
+        long = _long(scheme, long_runs, rng, rate_hz)
+        progress(f"{scheme}: geometry")
+        geometry = _geometry(scheme, rng, rate_hz)
+        out.append(SchemeReport(scheme, white, allsrc, long, geometry))
+    return out
 
 
-def _summarise(scheme: str, grade: str, config: str, runs: int, d: dict[str, Array]) -> Row:
-    err, var, bound = d["err"], d["var"], d["bound"]
-    cells = err.size // runs
-    e2 = (err**2).reshape(cells, runs)
-    b = bound.reshape(cells, runs)
-    rms_cell = np.sqrt(e2.mean(axis=1))
-    bound_cell = np.sqrt((b**2).mean(axis=1))
-    finite = np.isfinite(bound_cell)
-    eff = float(np.mean(bound_cell[finite] / rms_cell[finite])) if finite.any() else math.nan
-    sigma = np.sqrt(var)
-    gross = np.abs(err) > np.maximum(5 * sigma, math.radians(GROSS_DEG))
-    return Row(
-        scheme=scheme,
-        grade=grade,
-        config=config,
-        runs=err.size,
-        rms_deg=math.degrees(float(np.sqrt(np.mean(err**2)))),
-        bound_deg=math.degrees(float(np.sqrt(np.mean(b[finite] ** 2))))
-        if finite.any()
-        else math.inf,
-        efficiency=eff,
-        ref_ratio=float(np.sqrt(np.mean(err**2) / np.mean(d["ref"] ** 2))),
-        nees=float(np.mean(err**2 / var)),
-        nees_reliable=float(np.mean((err**2 / var)[d["reliable"] > 0.5])),
-        coverage=float(np.mean(np.abs(err) <= 1.959964 * sigma)),
-        wrong_quadrant=float(np.mean(gross)),
-        unreliable=float(1 - np.mean(d["reliable"])),
-        mean_sigma_deg=math.degrees(float(np.sqrt(np.mean(var)))),
-    )
-
-
-def _table(rows: list[Row]) -> str:
-    head = (
-        f"{'scheme':24s} {'grade':5s} {'config':6s} {'runs':>6s} {'rms°':>8s} {'bound°':>8s}"
-        f" {'eff':>6s} {'rms/ref':>7s} {'NEES':>6s} {'NEESrel':>7s} {'cov95':>6s} {'wrongQ':>7s}"
-        f" {'unrel':>6s}"
-    )
-    lines = [head, "-" * len(head)]
-    for r in rows:
+def _table(reports: list[SchemeReport], runs: int, grade: str) -> str:
+    lines = [
+        "white noise (kvh ARW, level base): efficiency = pooled CRB / pooled RMS; time to "
+        f"{TARGET_SIGMA_DEG:g}° at 45° vs the CR minimum (N/(Ω_h σ))²",
+        f"{'scheme':24s} {'rms°':>8s} {'CRB°':>8s} {'eff':>6s} {'rms/ref':>7s} {'NEES':>6s}"
+        f" {'T/Tmin':>7s} {'T s':>7s} {'+moves s':>8s}",
+    ]
+    for r in reports:
+        w = r.white
         lines.append(
-            f"{r.scheme:24s} {r.grade:5s} {r.config:6s} {r.runs:6d} {r.rms_deg:8.4f} "
-            f"{r.bound_deg:8.4f} {r.efficiency:6.3f} {r.ref_ratio:7.3f} {r.nees:6.3f} "
-            f"{r.nees_reliable:7.3f} "
-            f"{100 * r.coverage:5.1f}% {100 * r.wrong_quadrant:6.2f}% "
-            f"{100 * r.unreliable:5.1f}%"
+            f"{r.scheme:24s} {w['rms_deg']:8.4f} {w['bound_deg']:8.4f} {w['efficiency']:6.3f}"
+            f" {w['rms_over_ref']:7.3f} {w['nees']:6.3f} {w['time_factor']:7.2f}"
+            f" {w['t_needed_s']:7.0f} {w['t_total_s']:8.0f}"
+        )
+    band = reports[0].all_sources["chance_band"] if reports else (math.nan, math.nan)
+    chance = reports[0].all_sources["chance_outside"] if reports else (math.nan, math.nan)
+    lines += [
+        "",
+        f"all sources ({grade}), {len(HEADINGS_DEG)} headings x {len(LATITUDES_DEG)} latitudes, "
+        f"{runs} runs a cell. A calibrated cell's NEES lies in [{band[0]:.2f}, {band[1]:.2f}] 95 %"
+        f" of the time; by chance alone {chance[0]:.1f} cells fall outside [{NEES_BAND[0]},"
+        f" {NEES_BAND[1]}] and {chance[1]:.1f} outside [90, 98] %",
+        f"{'scheme':24s} {'NEES':>6s} {'NEESrel':>7s} {'cov95':>6s} {'worst NEES (h,lat)':>22s}"
+        f" {'worst cov (h,lat)':>21s} {'#NEES out':>9s} {'#cov out':>8s} {'unrel':>6s}"
+        f" {'refused':>7s}",
+    ]
+    for r in reports:
+        a = r.all_sources
+        wn, wc = a["worst_nees"], a["worst_coverage"]
+        lines.append(
+            f"{r.scheme:24s} {a['nees']:6.3f} {a['nees_reliable']:7.3f}"
+            f" {100 * a['coverage']:5.1f}%"
+            f" {wn['nees']:8.3f} ({wn['heading_deg']:3.0f},{wn['latitude_deg']:2.0f})"
+            f"{'':6s} {100 * wc['coverage']:6.1f}% ({wc['heading_deg']:3.0f},"
+            f"{wc['latitude_deg']:2.0f}){'':4s}"
+            f" {a['cells_nees_out']:5d}/{a['cell_count']} {a['cells_coverage_out']:4d}/"
+            f"{a['cell_count']} {100 * a['unreliable']:5.1f}% {100 * a['refused']:6.1f}%"
+        )
+    lines += [
+        "",
+        "long dwells (kvh, all sources, 45°) and geometry (noise-free, tilt up to tilt.limit_deg)",
+        f"{'scheme':24s} {'NEES 300s':>9s} {'cov':>6s} {'NEES 900s':>9s} {'cov':>6s}"
+        f" {'geom max|err|°':>14s} {'/ 0.1σ_nav':>10s}",
+    ]
+    for r in reports:
+        lg, g = r.long, r.geometry
+        lines.append(
+            f"{r.scheme:24s} {lg['nees_300s']:9.3f} {100 * lg['coverage_300s']:5.1f}%"
+            f" {lg['nees_900s']:9.3f} {100 * lg['coverage_900s']:5.1f}%"
+            f" {g['max_error_deg']:14.6f} {g['max_error_over_tenth_sigma']:10.3f}"
         )
     return "\n".join(lines)
 
 
-def _plot(curves: dict, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    schemes = sorted({k[0] for k in curves}, key=SCHEMES.index)
-    fig, axes = plt.subplots(len(schemes), 1, figsize=(8, 2.6 * len(schemes)), squeeze=False)
-    for ax, scheme in zip(axes[:, 0], schemes, strict=True):
-        d = curves[(scheme, "kvh", "all")]
-        h = np.degrees(d["gamma"])
-        hs = np.array(HEADINGS_DEG, dtype=float)
-        rms = [math.degrees(math.sqrt(np.mean(d["err"][h == x] ** 2))) for x in hs]
-        sig = [math.degrees(math.sqrt(np.mean(d["var"][h == x]))) for x in hs]
-        ax.plot(hs, rms, "o-", label="RMS error")
-        ax.plot(hs, sig, "s--", label="reported σ (RMS)")
-        ax.set_yscale("log")
-        ax.set_title(f"{scheme} (kvh grade, all sources, all latitudes)")
-        ax.set_xlabel("heading γ0 (deg)")
-        ax.set_ylabel("deg")
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `./nfs bench accuracy`."""
-    parser.add_argument("--json", action="store_true", help="one JSON object per row")
-    parser.add_argument("--plot", metavar="FILE.png", help="error and σ against heading")
+    parser.add_argument("--json", action="store_true", help="one JSON object per scheme")
     parser.add_argument(
-        "--runs",
-        type=int,
-        default=60,
-        help="Monte Carlo runs per heading, latitude, grade and configuration (default 60)",
+        "--runs", type=int, default=100, help="fixes per cell of the all-sources grid (100)"
     )
+    parser.add_argument("--long-runs", type=int, default=20, help="fixes per heading, long dwells")
+    parser.add_argument("--rate", type=float, default=5.0, help="gyro sample rate, Hz (5)")
+    parser.add_argument("--grade", choices=sorted(GRADES), default="kvh")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--schemes", default=",".join(SCHEMES), help="comma-separated subset")
+    parser.add_argument(
+        "--quick", action="store_true", help="20 runs a cell, 5 per long-dwell heading"
+    )
+    parser.add_argument("--cells", metavar="FILE.json", help="also write every cell's figures")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the benchmark and print the table (or JSON rows)."""
+    """Run the benchmark and print the tables (or JSON)."""
     schemes = tuple(s for s in args.schemes.split(",") if s)
     bad = [s for s in schemes if s not in SCHEMES]
-    if bad or args.runs < 2:
-        import sys
-
-        print(f"bench accuracy: bad --schemes {bad} or --runs {args.runs}", file=sys.stderr)
+    runs, long_runs = (20, 5) if args.quick else (args.runs, args.long_runs)
+    if bad or runs < 2 or long_runs < 1 or not args.rate > 0:
+        print(f"bench accuracy: bad --schemes {bad}, --runs {runs} or --rate", file=sys.stderr)
         return 2
     start = time.perf_counter()
-    rows, curves = run_bench(args.runs, args.seed, schemes)
+
+    def progress(msg: str) -> None:
+        print(f"  [{time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    reports = run_bench(schemes, runs, args.seed, args.rate, long_runs, args.grade, progress)
     elapsed = time.perf_counter() - start
     if args.json:
-        for r in rows:
+        for r in reports:
             print(json.dumps(r.__dict__))
-    else:
-        print(_table(rows))
-        print(
-            f"\n{len(rows)} rows, T = {TOTAL_TIME:g} s per fix, {elapsed:.1f} s. eff = mean over"
-            " cells of CRB/RMS (white); rms/ref = RMS / (N/(Ω_h√T)); wrongQ = |err| > 5σ and"
-            f" > {GROSS_DEG:g}°; unrel = fixes flagged unreliable (counted in every figure)"
-        )
-    if args.plot:
-        _plot(curves, args.plot)
+        return 0
+    if args.cells:
+        with open(args.cells, "w") as f:
+            json.dump([r.__dict__ for r in reports], f, indent=1)
+    print(_table(reports, runs, args.grade))
+    print(
+        f"\nT = {TOTAL_TIME:g} s dwelling per fix, gyro at {args.rate:g} Hz, {elapsed:.0f} s"
+        f" (cpu {time.process_time():.0f} s)."
+        " NEES/cov over fixes the estimator accepted (refused = EstimationError share);"
+        " NEESrel = fixes flagged reliable; unrel = flagged unreliable."
+    )
     return 0

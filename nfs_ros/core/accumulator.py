@@ -118,6 +118,73 @@ class DwellAccumulator:
                 self._batches = [b[j] + b[j + 1] for j in range(0, len(b), 2)]
                 self._batch_len *= 2
 
+    @classmethod
+    def from_arrays(
+        cls,
+        angle: ArrayLike,
+        t: ArrayLike,
+        rate: ArrayLike,
+        *,
+        roll: ArrayLike | None = None,
+        pitch: ArrayLike | None = None,
+        role: str = "",
+        batch_count: int = 16,
+    ) -> list[DwellAccumulator]:
+        """Many dwells at once: row r holds what add_many(t[r], rate[r]) and add_tilt() of each
+        (roll[r, j], pitch[r, j]) would have accumulated (same batches; sums to rounding).
+
+        Args:
+            angle: (R,) encoder angles.
+            t: (R, m) sample times, s.
+            rate: (R, m) rates, rad/s.
+            roll: (R, k) tilt samples, rad (None: no tilt data).
+            pitch: (R, k).
+            role: the role of every row.
+            batch_count: as in the constructor.
+
+        Raises:
+            EstimationError: a non-finite sample.
+        """
+        ts, rs = np.atleast_2d(np.asarray(t, dtype=float)), np.atleast_2d(np.asarray(rate, float))
+        angles = np.broadcast_to(np.asarray(angle, dtype=float), rs.shape[:1])
+        if ts.shape != rs.shape:
+            raise ValueError("t and rate must have the same shape")
+        if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(rs))):
+            raise EstimationError("non-finite gyro sample in batch")
+        rows, n = rs.shape
+        # add() merges neighbours whenever 2·batch_count batches are complete: the batch length
+        # ends as the smallest power of two leaving fewer complete batches than that
+        batch_len = 1
+        while n // batch_len >= 2 * batch_count:
+            batch_len *= 2
+        k = n // batch_len
+        sums = rs[:, : k * batch_len].reshape(rows, k, batch_len).sum(axis=2)
+        mean = rs.mean(axis=1)
+        m2 = ((rs - mean[:, None]) ** 2).sum(axis=1)
+        partial = rs[:, k * batch_len :].sum(axis=1)
+        tilt: tuple[np.ndarray, np.ndarray] | None = None
+        if roll is not None and pitch is not None:
+            rl = np.atleast_2d(np.asarray(roll, dtype=float))
+            pt = np.atleast_2d(np.asarray(pitch, dtype=float))
+            if not (np.all(np.isfinite(rl)) and np.all(np.isfinite(pt))):
+                raise EstimationError("non-finite tilt sample in batch")
+            tilt = rl, pt
+        out = []
+        for r in range(rows):
+            acc = cls(float(angles[r]), batch_count, role)
+            acc._n, acc._mean, acc._m2 = n, float(mean[r]), float(m2[r])
+            acc._batches, acc._batch_len = sums[r].tolist(), batch_len
+            acc._partial_sum, acc._partial_n = float(partial[r]), n - k * batch_len
+            if n:
+                acc._t_first, acc._t_last = float(ts[r, 0]), float(ts[r, -1])
+            if tilt is not None and tilt[0].shape[1]:
+                p = tilt[1][r]
+                acc._tilt_n, acc._roll_sum = p.size, float(tilt[0][r].sum())
+                acc._pitch_mean = float(p.mean())
+                acc._pitch_m2 = float(((p - acc._pitch_mean) ** 2).sum())
+            out.append(acc)
+        return out
+
     def add_tilt(self, roll: float, pitch: float) -> None:
         """Add one inclinometer sample (rad)."""
         if not (math.isfinite(roll) and math.isfinite(pitch)):

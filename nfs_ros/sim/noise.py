@@ -14,9 +14,10 @@ Noise terms (all SI; f = rate_hz, dt = 1/f), each named by its Allan signature (
 Quantisation and scale factor act on the whole output, so they live with the sensor
 (``physics.GyroOutput``).
 
-Slow Gauss–Markov processes are advanced on a coarser grid (``_KNOTS_PER_TAU`` knots per
-correlation time) and linearly interpolated; that loses under 1 % of their variance and makes a
-10-minute 1 kHz record cost a few tens of milliseconds.
+Slow Gauss–Markov processes are advanced on coarser knot grids (at least ``_KNOTS_PER_TAU``
+knots per correlation time, grids of 4ⁿ samples shared by several processes) and linearly
+interpolated; that loses under 1 % of their variance and makes a 10-minute 1 kHz record cost
+tens of milliseconds.
 """
 
 from __future__ import annotations
@@ -96,47 +97,97 @@ def flicker_processes(
     return taus, np.full(count, bias_instability * math.sqrt(spacing / math.pi))
 
 
-class _GaussMarkov:
-    """One AR(1) process for R runs, on knots every ``step`` samples, interpolated between."""
+class _KnotLevel:
+    """Gauss–Markov processes for R runs that share one knot grid (every ``step`` samples):
+    each advances as its own AR(1) on the knots, their sum is interpolated linearly between."""
 
-    def __init__(self, tau: float, sigma: float, dt: float, runs: int, rng: np.random.Generator):
-        self.step = max(1, int(tau / (_KNOTS_PER_TAU * dt)))
-        self.a = math.exp(-self.step * dt / tau)
-        self.c = sigma * math.sqrt(1.0 - self.a**2)
+    def __init__(
+        self, step: int, taus: Array, sigmas: Array, dt: float, runs: int,
+        rng: np.random.Generator,
+    ) -> None:
+        self.step = step
+        self.a = np.exp(-step * dt / taus)
+        self.c = sigmas * np.sqrt(1.0 - self.a**2)
         self.rng = rng
         self.knot = 0  # index of the knot at or before the next sample
-        x0 = rng.standard_normal(runs) * sigma  # stationary start
-        self.x = np.stack([x0, self.a * x0 + self.c * rng.standard_normal(runs)], axis=1)
+        x0 = rng.standard_normal((taus.size, runs)) * sigmas[:, None]  # stationary start
+        x1 = self.a[:, None] * x0 + self.c[:, None] * rng.standard_normal((taus.size, runs))
+        self.x = np.stack([x0, x1], axis=2)  # (P, R, 2): the knot before and after
 
-    def run(self, k0: int, n: int) -> Array:
-        """Samples k0 .. k0+n-1 (k0 = samples already emitted), shape (R, n)."""
+    def advance(self, k0: int, n: int) -> tuple[Array, int]:
+        """The summed processes on this grid's knots covering samples k0 .. k0+n (R, K), and the
+        index of the first of them (its sample is index · step)."""
         last = (k0 + n) // self.step  # knot at or before the sample after this block
-        new = last - self.knot
+        new, first = last - self.knot, self.knot
         if new > 0:
-            w = self.rng.standard_normal((self.x.shape[0], new)) * self.c
-            more, _ = lfilter([1.0], [1.0, -self.a], w, axis=1, zi=self.a * self.x[:, 1:2])
-            knots = np.concatenate([self.x, more], axis=1)
+            parts = []
+            for p in range(self.a.size):
+                w = self.rng.standard_normal((self.x.shape[1], new)) * self.c[p]
+                zi = self.a[p] * self.x[p, :, 1:2]
+                more, _ = lfilter([1.0], [1.0, -self.a[p]], w, axis=1, zi=zi)
+                parts.append(np.concatenate([self.x[p], more], axis=1))
+            knots = np.stack(parts)
         else:
             knots = self.x
-        if self.step == 1:
-            out = knots[:, :n]
-        else:
-            offset = k0 - self.knot * self.step  # position of sample k0 after the first knot
-            j_lo, j_hi = offset // self.step, (offset + n - 1) // self.step + 1
-            if knots.shape[0] == 1 or j_hi - j_lo <= 2:
-                where = np.arange(offset, offset + n) / self.step
-                grid = np.arange(knots.shape[1], dtype=float)
-                out = np.stack([np.interp(where, grid, row) for row in knots])
-            else:  # many runs: one ramp broadcast over every knot interval in the window
-                ramp = np.arange(self.step) / self.step
-                lo = knots[:, j_lo:j_hi]
-                hi = knots[:, j_lo + 1 : j_hi + 1]
-                fine = (lo[:, :, None] + (hi - lo)[:, :, None] * ramp).reshape(lo.shape[0], -1)
-                start = offset - j_lo * self.step
-                out = fine[:, start : start + n]
-        self.x = knots[:, new : new + 2]
+        self.x = knots[:, :, new : new + 2]
         self.knot = last
-        return np.asarray(out)
+        return knots.sum(axis=0), first
+
+
+def _at(values: Array, first: int, step: int, positions: Array) -> Array:
+    """Piecewise-linear interpolation of knots (R, K) (knot i at sample (first + i)·step) at
+    sample positions, one index and weight per position shared by the runs."""
+    where = positions / step - first
+    j = np.minimum(where.astype(np.int64), values.shape[1] - 2)
+    frac = where - j
+    return np.asarray(values[:, j] + (values[:, j + 1] - values[:, j]) * frac)
+
+
+def _to_samples(values: Array, first: int, step: int, k0: int, n: int) -> Array:
+    """Samples k0 .. k0+n-1 of the interpolated knots; a ramp broadcast over the knot intervals
+    when there are many (cheaper than an index per sample)."""
+    if step == 1:
+        return values[:, k0 - first : k0 - first + n]
+    j_lo = k0 // step - first
+    j_hi = (k0 + n - 1) // step + 1 - first
+    if j_hi - j_lo <= 2:
+        return _at(values, first, step, np.arange(k0, k0 + n, dtype=float))
+    lo, hi = values[:, j_lo:j_hi], values[:, j_lo + 1 : j_hi + 1]
+    ramp = np.arange(step) / step
+    fine = (lo[:, :, None] + (hi - lo)[:, :, None] * ramp).reshape(lo.shape[0], -1)
+    start = k0 - (first + j_lo) * step
+    return np.asarray(fine[:, start : start + n])
+
+
+class _FlickerBank:
+    """The knot grids, coarsest first: each grid's sum is interpolated onto the next finer grid
+    and added there, so only the finest grid is interpolated to the samples."""
+
+    def __init__(self, levels: list[_KnotLevel]) -> None:
+        self.levels = sorted(levels, key=lambda lv: -lv.step)
+
+    def run(self, k0: int, n: int) -> Array | None:
+        acc: tuple[Array, int, int] | None = None  # (values, first knot, step)
+        for level in self.levels:
+            values, first = level.advance(k0, n)
+            if acc is not None:
+                positions = np.arange(first, first + values.shape[1], dtype=float) * level.step
+                values = np.asarray(values + _at(acc[0], acc[1], acc[2], positions))
+            acc = (values, first, level.step)
+        return None if acc is None else _to_samples(acc[0], acc[1], acc[2], k0, n)
+
+
+def _levels(
+    taus: Array, sigmas: Array, dt: float, runs: int, rng: np.random.Generator
+) -> list[_KnotLevel]:
+    """Processes grouped on knot grids of 1, 4, 16, ... samples, at least _KNOTS_PER_TAU knots
+    per correlation time, so the interpolation runs once per grid, not once per process."""
+    raw = np.maximum(1.0, taus / (_KNOTS_PER_TAU * dt))
+    steps = (4 ** np.floor(np.log(raw) / math.log(4.0))).astype(np.int64)
+    return [
+        _KnotLevel(int(step), taus[steps == step], sigmas[steps == step], dt, runs, rng)
+        for step in np.unique(steps)
+    ]
 
 
 class GyroNoise:
@@ -173,10 +224,7 @@ class GyroNoise:
         taus, sigmas = flicker_processes(
             config.bias_instability, config.flicker_tau_min, config.flicker_tau_max
         )
-        self._bank = [
-            _GaussMarkov(float(t), float(s), self.dt, runs, rng)
-            for t, s in zip(taus, sigmas, strict=True)
-        ]
+        self._bank = _FlickerBank(_levels(taus, sigmas, self.dt, runs, rng))
         self._walk = np.zeros(runs)
         self._generated = 0
         self._buffer = np.zeros((runs, 0))
@@ -203,8 +251,9 @@ class GyroNoise:
         out = self._bias[:, None] + self._drift[:, None] * t[None, :]
         if cfg.arw > 0.0:
             out += cfg.arw * math.sqrt(cfg.rate_hz) * self._rng.standard_normal((self.runs, n))
-        for process in self._bank:
-            out += process.run(k0, n)
+        flicker = self._bank.run(k0, n)
+        if flicker is not None:
+            out += flicker
         if cfg.rate_random_walk > 0.0:
             steps = cfg.rate_random_walk * math.sqrt(self.dt) * self._rng.standard_normal(
                 (self.runs, n)

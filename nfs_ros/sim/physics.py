@@ -399,16 +399,20 @@ class FixRun:
             )
         if self.recording is not None:
             self._record(t_abs, rate[0], encoder[0], float(arrive[0]), tilt_idx, roll[0], pitch[0])
-        dwells = []
-        for r in range(self.runs):
-            lo, hi = int(first[r]), int(first[r]) + m
-            acc = DwellAccumulator(float(encoder[r, -1]), role=role)
-            acc.add_many(t_abs[lo:hi], rate[r, lo:hi])
-            if tilt_idx is not None:
-                sel = (tilt_idx >= lo) & (tilt_idx < hi)
-                for rr, pp in zip(roll[r, sel].tolist(), pitch[r, sel].tolist(), strict=True):
-                    acc.add_tilt(rr, pp)
-            dwells.append(acc.finish(*self.floors))
+        rows = np.arange(self.runs)[:, None]
+        window = first[:, None] + np.arange(m)
+        tilt_roll = tilt_pitch = None
+        if tilt_idx is not None:
+            # the inclinometer samples inside each run's window (the same count for every run)
+            lo = np.searchsorted(tilt_idx, first)
+            count = int(np.min(np.searchsorted(tilt_idx, first + m) - lo))
+            pick = lo[:, None] + np.arange(count)
+            tilt_roll, tilt_pitch = roll[rows, pick], pitch[rows, pick]
+        accumulators = DwellAccumulator.from_arrays(
+            encoder[:, -1], t_abs[window], rate[rows, window], roll=tilt_roll, pitch=tilt_pitch,
+            role=role,
+        )
+        dwells = [acc.finish(*self.floors) for acc in accumulators]
         self.theta = theta[:, -1].copy()
         self.index_error = index_error
         return dwells

@@ -43,3 +43,29 @@ def test_flicker_bank_allan_floor_and_rrw_slope() -> None:
     c = bias_mean_covariance([0.0, 50.0], [50.0, 100.0], 0.0, k)
     assert math.sqrt(0.5 * (c[0, 0] + c[1, 1] - 2 * c[0, 1])) == pytest.approx(
         k * math.sqrt(50.0 / 3.0), rel=1e-9)
+
+
+@pytest.mark.parametrize("n", [2, 31, 32, 33, 100, 1000, 4097])
+def test_from_arrays_is_the_streaming_accumulator(n: int) -> None:
+    rng = np.random.default_rng(n)
+    t = 5.0 + np.arange(n)[None, :] * 0.01 + np.zeros((3, 1))
+    rate = rng.standard_normal((3, n)) * 1e-5 + 3e-5
+    roll, pitch = rng.standard_normal((2, 3, 17)) * 1e-3
+    batch = DwellAccumulator.from_arrays([0.1, 0.2, 0.3], t, rate, roll=roll, pitch=pitch,
+                                         role="main")
+    for r, acc in enumerate(batch):
+        ref = DwellAccumulator([0.1, 0.2, 0.3][r], role="main")
+        ref.add_many(t[r, : n // 3], rate[r, : n // 3])
+        for i in range(n // 3, n):
+            ref.add(float(t[r, i]), float(rate[r, i]))
+        for j in range(17):
+            ref.add_tilt(float(roll[r, j]), float(pitch[r, j]))
+        got, want = acc.finish(1e-7, 1e-8), ref.finish(1e-7, 1e-8)
+        for name, value in vars(want).items():
+            other = getattr(got, name)
+            if isinstance(value, float):
+                assert other == pytest.approx(value, rel=1e-9, abs=1e-300), name
+            else:
+                assert other == value, name
+        assert acc.finish().mean_rate_variance == pytest.approx(
+            ref.finish().mean_rate_variance, rel=1e-9)
