@@ -34,7 +34,7 @@ class InProcessSystem:
 
     def __enter__(self) -> InProcessSystem:
         self.system.start()
-        streams = self.system.orchestrator._streams
+        streams = self.system.orchestrator.streams.all_stats
         wait_until(
             lambda: all(not math.isinf(s.silent_for(time.monotonic())) for s in streams.values()),
             30.0,

@@ -160,7 +160,7 @@ def _ingest_fix(
 
         def on_diagnostics(msg: DiagnosticArray) -> None:
             for status in msg.status:
-                if status.name.startswith("gyro_driver"):
+                if "/gyro_driver:" in status.name:  # "/NAMESPACE/gyro_driver: ..."
                     driver.update({kv.key: kv.value for kv in status.values})
 
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import sys
 import threading
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
@@ -27,7 +29,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig, ParamSpec
@@ -64,46 +66,165 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     return descriptor
 
 
-class Orchestrator(Node):
-    """North-finder orchestrator node (see the module docstring)."""
+@dataclass
+class _Endpoints:
+    """What configure builds and cleanup destroys."""
+
+    streams: StreamInputs
+    outputs: FixOutputs
+    turntable: RotateClient
+    sequence: FixSequence
+    diagnostics_pub: Any
+    service: Any
+    action: ActionServer
+    timers: list[Any]
+
+
+class Orchestrator(LifecycleNode):
+    """North-finder orchestrator, a managed node (see the module docstring).
+
+    Configure subscribes to the streams and offers `find_north` (service and action); requests
+    are served while active and refused otherwise; deactivate cancels a fix in progress;
+    cleanup and shutdown close everything configure opened (a bag still open included).
+    """
 
     def __init__(self, node_name: str = "orchestrator", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         for spec in ORCHESTRATOR_PARAMS:
             self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        self.declare_parameter(
+            "autostart",
+            True,
+            ParameterDescriptor(
+                description="configure and activate at start-up (no lifecycle manager)",
+                read_only=True,
+            ),
+        )
         self.config = self._read_config()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._busy = False
         self._claim_lock = threading.Lock()
+        self._active = False
+        self._deactivated = False  # a fix in progress ends at its next look ("deactivated")
+        self._endpoints: _Endpoints | None = None
 
-        control_group = ReentrantCallbackGroup()
-        ticker = Ticker(self, control_group)
-        self.streams = StreamInputs(self, ticker.tick, navsat_topic=self.config.navsat_topic)
-        self.streams.start()
-        self.outputs = FixOutputs(self, control_group)
-        turntable = RotateClient(self, control_group, ticker, self.streams.latest_joint_angle)
-        self.sequence = FixSequence(turntable, self.streams, self.outputs, self.get_logger())
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+    @property
+    def streams(self) -> StreamInputs:
+        """The stream inputs (between configure and cleanup)."""
+        return self._configured().streams
 
-        self.create_service(
-            FindNorth, "find_north", self._on_find_north, callback_group=control_group
+    @property
+    def outputs(self) -> FixOutputs:
+        """The publishers (between configure and cleanup)."""
+        return self._configured().outputs
+
+    def _configured(self) -> _Endpoints:
+        if self._endpoints is None:
+            raise RuntimeError(f"{self.get_fully_qualified_name()} is not configured")
+        return self._endpoints
+
+    # -- lifecycle -------------------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.config = self._read_config()
+        except ConfigError as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        group = ReentrantCallbackGroup()
+        ticker = Ticker(self, group)
+        streams = StreamInputs(self, ticker.tick, navsat_topic=self.config.navsat_topic)
+        outputs = FixOutputs(self, group)
+        turntable = RotateClient(self, group, ticker, streams.latest_joint_angle)
+        self._endpoints = _Endpoints(
+            streams=streams,
+            outputs=outputs,
+            turntable=turntable,
+            sequence=FixSequence(turntable, streams, outputs, self.get_logger()),
+            diagnostics_pub=self.create_publisher(DiagnosticArray, "/diagnostics", 10),
+            service=self.create_service(
+                FindNorth, "find_north", self._on_find_north, callback_group=group
+            ),
+            action=ActionServer(
+                self,
+                FindNorthAction,
+                "find_north",
+                execute_callback=self._execute_action,
+                goal_callback=self._on_goal,
+                cancel_callback=lambda _goal: CancelResponse.ACCEPT,
+                callback_group=group,
+            ),
+            timers=[
+                ticker.timer,
+                outputs.timer,
+                self.create_timer(
+                    DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=group
+                ),
+            ],
         )
-        self._action = ActionServer(
-            self,
-            FindNorthAction,
-            "find_north",
-            execute_callback=self._execute_action,
-            goal_callback=self._on_goal,
-            cancel_callback=lambda _goal: CancelResponse.ACCEPT,
-            callback_group=control_group,
-        )
-        self.create_timer(
-            DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=control_group
-        )
+        streams.start()
         self.get_logger().info(
-            f"ready: scheme {self.config.scheme}, dwell {self.config.dwell_time} s, "
+            f"configured: scheme {self.config.scheme}, dwell {self.config.dwell_time} s, "
             f"recording {'on' if self.config.record else 'off'}"
         )
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active, self._deactivated = True, False
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        if self._busy:
+            self._deactivated = True
+            self.get_logger().warning("deactivated mid-fix: the fix ends at once")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._busy:
+            self.get_logger().error("cleanup refused: a fix is still ending")
+            return TransitionCallbackReturn.FAILURE
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def start(self) -> bool:
+        """Configure and activate (what ``autostart`` does); False if a transition failed."""
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return False
+        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+
+    def _teardown(self) -> None:
+        """Stop the intake, close a fix's bag still open (shutdown mid-fix), destroy endpoints."""
+        self._active = False
+        parts, self._endpoints = self._endpoints, None
+        if parts is None:
+            return
+        parts.streams.stop()
+        run, parts.streams.run = parts.streams.run, None
+        if run is not None and run.recorder is not None:
+            self.get_logger().warning(f"shut down mid-fix: closing {run.recorder.path}")
+            close_recorder(self, run)
+        parts.streams.destroy()
+        parts.action.destroy()
+        parts.turntable.destroy()
+        self.destroy_service(parts.service)
+        for timer in parts.timers:
+            self.destroy_timer(timer)
+        parts.outputs.destroy()
+        self.destroy_publisher(parts.diagnostics_pub)
+
+    def destroy_node(self) -> None:
+        """Close what configure opened, then destroy the node."""
+        self._teardown()
+        super().destroy_node()
 
     # -- parameters ----------------------------------------------------------------------------
 
@@ -113,22 +234,13 @@ class Orchestrator(Node):
         return OrchestratorConfig.from_mapping(values)
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        known = {spec.name for spec in ORCHESTRATOR_PARAMS}
         try:
-            config = self._read_config({p.name: p.value for p in parameters})
+            config = self._read_config({p.name: p.value for p in parameters if p.name in known})
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.config = config  # a run in progress keeps the configuration it started with
         return SetParametersResult(successful=True)
-
-    def destroy_node(self) -> None:
-        """Stop the intake thread, close a fix's bag still open (shutdown mid-fix), destroy."""
-        self.streams.stop()
-        run, self.streams.run = self.streams.run, None
-        if run is not None and run.recorder is not None:
-            self.get_logger().warning(f"shut down mid-fix: closing {run.recorder.path}")
-            close_recorder(self, run)
-        self.streams.destroy()
-        super().destroy_node()
 
     # -- requests ------------------------------------------------------------------------------
 
@@ -139,11 +251,21 @@ class Orchestrator(Node):
             self._busy = True
             return True
 
+    def _not_active(self) -> str:
+        """Why a request is refused in this lifecycle state, or ''."""
+        if self._active:
+            return ""
+        return (
+            f"not active (lifecycle state {self._state_machine.current_state[1]}): "
+            "activate the orchestrator first"
+        )
+
     async def _on_find_north(
         self, request: FindNorth.Request, response: FindNorth.Response
     ) -> FindNorth.Response:
-        if not self._claim():
-            response.success, response.message = False, BUSY
+        refused = self._not_active()
+        if refused or not self._claim():
+            response.success, response.message = False, refused or BUSY
             return response
         try:
             success, message, fix = await self._run_fix(
@@ -157,6 +279,10 @@ class Orchestrator(Node):
         return response
 
     def _on_goal(self, goal: FindNorthAction.Goal) -> GoalResponse:
+        refused = self._not_active()
+        if refused:
+            self.get_logger().warning(f"goal rejected: {refused}")
+            return GoalResponse.REJECT
         if self._busy:
             self.get_logger().warning("goal rejected: a fix is already in progress")
             return GoalResponse.REJECT
@@ -184,7 +310,7 @@ class Orchestrator(Node):
                 goal.use_latitude,
                 goal.latitude,
                 feedback=feedback,
-                cancelled=lambda: goal_handle.is_cancel_requested,
+                cancelled=lambda: goal_handle.is_cancel_requested or self._deactivated,
             )
         finally:
             self._busy = False
@@ -207,34 +333,39 @@ class Orchestrator(Node):
         latitude: float,
         *,
         feedback: Feedback | None = None,
-        cancelled: Any = never,
+        cancelled: Callable[[], bool] = never,
     ) -> tuple[bool, str, NorthFix | None]:
         """Validate, check the streams, open the bag, run the sequence; (success, message, fix)."""
         config = self.config
+        parts = self._configured()
+        streams, outputs = parts.streams, parts.outputs
         try:
             request = validate_request(
-                scheme, dwell_time, use_latitude, latitude, config,
-                self.streams.navsat_latitude(),
-            )  # fmt: skip
+                scheme, dwell_time, use_latitude, latitude, config, streams.navsat_latitude()
+            )
             if not config.passive:
-                check_streams(self.streams, config)
+                check_streams(streams, config)
         except (ConfigError, FixAbortedError) as exc:
-            self.sequence.fail(str(exc))
+            parts.sequence.fail(str(exc))
             return False, str(exc), None
-        recorder = open_recorder(self, self.streams, self.outputs.heading_topic, config, request)
+        recorder = open_recorder(self, streams, outputs.heading_topic, config, request)
         run = FixRun(config, request, recorder)
-        self.streams.run = run
+        streams.run = run
         published: list[NorthFix] = []
 
         def publish(vehicle: VehicleFix) -> None:
-            published.append(self.outputs.publish_fix(vehicle, run))
+            published.append(outputs.publish_fix(vehicle, run))
 
         def finish() -> None:
-            self.streams.run = None
+            streams.run = None
             close_recorder(self, run)
 
-        outcome = await self.sequence.run(
-            run, publish=publish, finish=finish, feedback=feedback, cancelled=cancelled
+        outcome = await parts.sequence.run(
+            run,
+            publish=publish,
+            finish=finish,
+            feedback=feedback,
+            cancelled=lambda: cancelled() or self._deactivated,
         )
         message = outcome.message
         if recorder is not None:
@@ -244,40 +375,50 @@ class Orchestrator(Node):
     # -- diagnostics ------------------------------------------------------------------------------
 
     def _publish_diagnostics(self) -> None:
-        outputs = self.outputs
+        parts = self._endpoints
+        if parts is None:
+            return
+        outputs = parts.outputs
         array = DiagnosticArray()
         array.status = [
             north_finder_status(
-                f"{self.get_name()}: north finder",
+                f"{self.get_fully_qualified_name()}: north finder",
                 outputs.phase,
                 outputs.status.last_failure,
                 outputs.fixes_done,
                 outputs.fixes_failed,
-                self.streams.all_stats,
+                parts.streams.all_stats,
                 outputs.last_fix,
             )
         ]
         array.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(array)
+        parts.diagnostics_pub.publish(array)
 
 
-def main(args: list[str] | None = None) -> None:
-    """`ros2 run nfs_ros orchestrator`."""
+def main(args: list[str] | None = None) -> int:
+    """`ros2 run nfs_ros orchestrator`: init, build, autostart, spin, clean up (Jazzy style)."""
     # its --params-file files checked for this node first: a bad value is one line, not a trace
     rclpy.init(args=node_main_argv(sys.argv if args is None else args, "orchestrator"))
-    node = Orchestrator()
-    # Every callback is short or a coroutine (the sequence awaits), so one thread serves them;
-    # the 1 kHz streams have their own intake thread.
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
+    node: Orchestrator | None = None
+    code = 0
     try:
+        node = Orchestrator()
+        # Every callback is short or a coroutine (the sequence awaits), so one thread serves
+        # them; the 1 kHz streams have their own intake thread.
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if bool(node.get_parameter("autostart").value) and not node.start():
+            node.get_logger().error("start-up failed; staying unconfigured (see the reason above)")
+            code = 1
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
+    return code
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

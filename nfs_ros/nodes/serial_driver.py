@@ -243,7 +243,7 @@ class SerialDriverNode(LifecycleNode):
         self.transport = transport
         self.diagnostics = DeviceDiagnostics(
             self,
-            name=f"{self.get_name()}: {self.device_name}",
+            name=f"{self.get_fully_qualified_name()}: {self.device_name}",
             hardware_id=cfg.port,
             expected_rate_hz=self.expected_rate_hz(),
             silence_timeout=self.silence_timeout(),

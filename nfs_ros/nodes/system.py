@@ -157,28 +157,42 @@ class NorthFinderSystem:
         main = [self.orchestrator] if self.orchestrator is not None else []
         return [*self.drivers, *main, *extra]
 
+    @property
+    def managed(self) -> list[SerialDriverNode | Orchestrator]:
+        """The lifecycle nodes, in start-up order (the orchestrator last)."""
+        main = [self.orchestrator] if self.orchestrator is not None else []
+        return [*self.drivers, *main]
+
     def driver(self, name: str) -> SerialDriverNode:
         """The driver node of that name (raises KeyError when it does not run here)."""
         return {node.get_name(): node for node in self.drivers}[name]
 
     def start(self) -> None:
-        """Start the rig, configure and activate the drivers, spin in a background thread.
+        """Start the rig, spin in a background thread, configure and activate the nodes.
 
         Raises:
-            DeviceError: a driver failed to configure or activate (its reason is logged).
+            DeviceError: a node failed to configure or activate (its reason is logged).
         """
         if self.rig is not None:
             self.rig.start()
-            if self.options.sim_navsat:
-                self._navsat_node = self._make_navsat_node()
         self._executor = MultiThreadedExecutor(num_threads=6, context=self.context)
         for node in self.nodes:
             self._executor.add_node(node)
         self._thread = threading.Thread(target=self._spin, name="nfs-executor", daemon=True)
         self._thread.start()
-        failed = [node.get_name() for node in self.drivers if not node.start()]
+        # The same rule as each node's own main(): autostart (default true) configures and
+        # activates it; false leaves it unconfigured for a lifecycle manager.
+        failed = [
+            node.get_name()
+            for node in self.managed
+            if node.get_parameter("autostart").value and not node.start()
+        ]
         if failed:
             raise DeviceError(f"{', '.join(failed)} failed to start (see the log for the reason)")
+        if self.rig is not None and self.options.sim_navsat:
+            # after the orchestrator subscribed: its first fix arrives at once
+            self._navsat_node = self._make_navsat_node()
+            self._executor.add_node(self._navsat_node)
 
     def _spin(self) -> None:
         assert self._executor is not None
@@ -214,22 +228,23 @@ class NorthFinderSystem:
                 self._thread.join(timeout=0.5)
 
     def stop(self) -> None:
-        """Deactivate and clean up the drivers, stop spinning, close the rig. Idempotent."""
-        for node in self.drivers:
-            try:
-                node.destroy_node()  # closes the port first (SerialDriverNode)
-            except Exception as exc:  # shutdown must go on for the other nodes
-                print(f"nfs: closing {node.get_name()}: {exc}")
-        self.drivers = []
+        """Stop spinning, then close every node (ports, bags) and the rig. Idempotent.
+
+        The executor goes first so that no callback runs into a node being destroyed.
+        """
         if self._executor is not None:
             self._executor.shutdown(timeout_sec=5.0)
             self._executor = None
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        if self.orchestrator is not None:
-            self.orchestrator.destroy_node()
-            self.orchestrator = None
+        for node in self.managed:
+            try:
+                node.destroy_node()  # closes the port or the bag first
+            except Exception as exc:  # shutdown must go on for the other nodes
+                print(f"nfs: closing {node.get_name()}: {exc}")
+        self.drivers = []
+        self.orchestrator = None
         if self._navsat_node is not None:
             self._navsat_node.destroy_node()
         self._navsat_node = None

@@ -4,8 +4,8 @@ An rclpy executor takes one message per subscription per wait-set round and rebu
 set every round; at 1 kHz that round, not our work, costs most of a core. StreamIntake keeps
 one small wait set over its subscriptions and, each time it wakes, takes every message queued
 (raw CDR bytes) and hands them to the handler as one batch. It uses the same rclpy primitives as
-rclpy's own ``wait_for_message`` (``_rclpy.WaitSet``); the subscriptions belong to a node that
-no executor spins, so nothing else takes their messages.
+rclpy's own ``wait_for_message`` (``_rclpy.WaitSet``); the subscriptions are in a callback group
+no executor runs (streams.TakenByIntake), so nothing else takes their messages.
 """
 
 from __future__ import annotations

@@ -43,7 +43,12 @@ class FixOutputs:
         self.last_fix: NorthFix | None = None
         self.fixes_done = 0
         self.fixes_failed = 0
-        node.create_timer(STATUS_PERIOD, self.publish_status, callback_group=group)
+        self.timer = node.create_timer(STATUS_PERIOD, self.publish_status, callback_group=group)
+
+    def destroy(self) -> None:
+        """Remove the publishers (the node removes the timer)."""
+        for publisher in (self._heading_pub, self._imu_pub, self._pose_pub, self._status_pub):
+            self._node.destroy_publisher(publisher)
 
     @property
     def heading_topic(self) -> str:

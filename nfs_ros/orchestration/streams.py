@@ -1,4 +1,4 @@
-"""The orchestrator's inputs: the device streams on an intake node, decoded into the fix run.
+"""The orchestrator's inputs: the device streams on an intake thread, decoded into the fix run.
 
 Data path (per sample, kept short): raw CDR from the subscriptions -> decoded stamp and value ->
 the run's recorder (bytes as received) and its DwellSegmenter / DisturbanceMonitor. Implements
@@ -10,8 +10,10 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Awaitable, Callable
+from typing import Any
 
 import numpy as np
+from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
@@ -32,43 +34,57 @@ def stamp_seconds(sec: int, nanosec: int) -> float:
     return sec + nanosec * 1e-9
 
 
+class TakenByIntake(CallbackGroup):
+    """A callback group no executor ever runs: its subscriptions are drained by StreamIntake.
+
+    rclpy's executors leave an entity out of their wait set when its group says it cannot
+    execute, so the 1 kHz streams cost the executor nothing and nothing else takes their
+    messages, while they stay subscriptions of the node itself (its name, namespace and remaps).
+    """
+
+    def can_execute(self, entity: object) -> bool:
+        return False
+
+    def beginning_execution(self, entity: object) -> bool:
+        return False
+
+    def ending_execution(self, entity: object) -> None:
+        pass
+
+
 class StreamInputs:
     """Subscriptions of the device streams and the NavSatFix, drained on the intake thread.
 
-    The 1 kHz streams go to a small intake node on its own thread: rclpy takes one message per
-    wait-set round, and a round over the orchestrator's many services and timers (or a whole
-    bringup's) costs far more than one over these subscriptions (intake.py).
+    rclpy takes one message per wait-set round, and a round over the orchestrator's services and
+    timers (or a whole bringup's) costs far more than one over these subscriptions: a thread of
+    their own waits on them only and takes each queue in a batch (intake.py).
     """
 
     def __init__(
         self, node: Node, tick: Callable[[], Awaitable[None]], *, navsat_topic: str = "/fix"
     ) -> None:
+        self._node = node
         self._tick = tick
-        self.intake_node = Node(
-            f"{node.get_name()}_intake",
-            namespace=node.get_namespace(),
-            context=node.context,
-            start_parameter_services=False,
-            enable_rosout=False,
-        )
-        intake = self.intake_node
+        group = TakenByIntake()
         noop = _taken_by_intake
-        self.gyro_sub = intake.create_subscription(Imu, "gyro/rate", noop, STREAM_QOS, raw=True)
-        self.tilt_sub = intake.create_subscription(
-            Imu, "inclinometer/tilt", noop, STREAM_QOS, raw=True
-        )
-        self.joint_sub = intake.create_subscription(
-            JointState, "turntable/joint_states", noop, STREAM_QOS, raw=True
-        )
+
+        def raw(msg_type: Any, topic: str, qos: Any) -> Subscription:
+            return node.create_subscription(
+                msg_type, topic, noop, qos, callback_group=group, raw=True
+            )
+
+        self.gyro_sub = raw(Imu, "gyro/rate", STREAM_QOS)
+        self.tilt_sub = raw(Imu, "inclinometer/tilt", STREAM_QOS)
+        self.joint_sub = raw(JointState, "turntable/joint_states", STREAM_QOS)
         # parameter navsat_topic: absolute by default, where GNSS drivers publish
-        self.navsat_sub = intake.create_subscription(NavSatFix, navsat_topic, noop, 10, raw=True)
+        self.navsat_sub = raw(NavSatFix, navsat_topic, 10)
         #: the fix in progress, fed by the callbacks; set and cleared by the node
         self.run: FixRun | None = None
         self._stats = {name: StreamStats() for name in STREAM_NAMES}
         self._latest_joint_angle: float | None = None
         self._navsat_latitude: float | None = None
         self._intake = StreamIntake(
-            intake,
+            node,
             [
                 IntakeStream(self.gyro_sub, self._on_gyro),
                 IntakeStream(self.tilt_sub, one_by_one(self._on_tilt)),
@@ -118,9 +134,10 @@ class StreamInputs:
         self._intake.stop()
 
     def destroy(self) -> None:
-        """Stop the intake thread and destroy the intake node."""
+        """Stop the intake thread and remove the subscriptions from the node."""
         self._intake.stop()
-        self.intake_node.destroy_node()
+        for subscription in (self.gyro_sub, self.tilt_sub, self.joint_sub, self.navsat_sub):
+            self._node.destroy_subscription(subscription)
 
     # -- data callbacks (short: decode, record, feed) --------------------------------------------
 
@@ -134,7 +151,7 @@ class StreamInputs:
             fields = decode_imu(b"".join(batch), starts, ends, topic)
         except BagError as exc:
             self._stats["gyro"].decode_errors += len(batch)
-            self.intake_node.get_logger().error(f"{topic}: undecodable batch: {exc}")
+            self._node.get_logger().error(f"{topic}: undecodable batch: {exc}")
             return
         self._stats["gyro"].arrived(now, len(batch))
         log_ns = time.time_ns()
@@ -201,7 +218,7 @@ class StreamInputs:
 
 
 def _taken_by_intake(_msg: object) -> None:
-    """Never called: no executor spins the intake node; StreamIntake takes its messages."""
+    """Never called: no executor runs TakenByIntake; StreamIntake takes the messages."""
 
 
 def one_by_one(handler: Callable[[bytes], None]) -> Callable[[list[bytes]], None]:

@@ -27,7 +27,7 @@ class Ticker:
     def __init__(self, node: Node, group: CallbackGroup, period: float = TICK_PERIOD) -> None:
         self._lock = threading.Lock()
         self._waiters: list[Future] = []
-        self._timer = node.create_timer(period, self._on_tick, callback_group=group)
+        self.timer = node.create_timer(period, self._on_tick, callback_group=group)
 
     async def tick(self) -> None:
         future = Future()
@@ -53,9 +53,13 @@ class RotateClient:
         ticker: Ticker,
         angle: Callable[[], float | None],
     ) -> None:
+        self._node = node
         self._client = node.create_client(Rotate, "turntable/rotate", callback_group=group)
         self._ticker = ticker
         self._angle = angle
+
+    def destroy(self) -> None:
+        self._node.destroy_client(self._client)
 
     def available(self) -> bool:
         return bool(self._client.service_is_ready())

@@ -50,6 +50,7 @@ def test_played_bag_gives_the_fix_within_its_uncertainty(
     )
     client_node = Node("play_client", namespace=namespace or "/", context=ros_context)
     spinning_executor.add(orchestrator, client_node)
+    assert orchestrator.start()
     client = client_node.create_client(FindNorth, "find_north")
     assert client.wait_for_service(timeout_sec=10.0)
     future = client.call_async(FindNorth.Request())
