@@ -16,5 +16,6 @@
     configure_device: true      # send =config,1 / =rotfmt / =rotunits / =dr / =config,0 on configure
     arw_deg_per_sqrt_h: 0.012   # angle random walk, °/√h: sets angular_velocity_covariance[0] = ARW²·rate
     reconnect_max: 2.0          # s, longest wait between attempts to reopen a vanished port
+    port_wait_timeout: 30.0     # s configure waits for a missing port (udev at boot); 0: fail at once
     read_timeout: 0.05          # s, longest blocking read (how fast the reader notices a stop)
     batch_interval: 0.005       # s, least time between reads: 5 frames a read at 1 kHz (half the CPU), +5 ms latency

@@ -12,5 +12,6 @@
     output_code: 1              # command 0x0C automatic output: 1 = 5 Hz (confirmed); 2..6 = 10/20/25/50/100 Hz (unconfirmed)
     noise_deg: 0.002            # 1σ noise of one reading, degrees: sets the roll/pitch variances
     reconnect_max: 2.0          # s, longest wait between attempts to reopen a vanished port
+    port_wait_timeout: 30.0     # s configure waits for a missing port (udev at boot); 0: fail at once
     read_timeout: 0.05          # s, longest blocking read
     batch_interval: 0.0         # s, least time between reads (0: read as soon as bytes come)

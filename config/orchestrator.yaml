@@ -38,6 +38,8 @@
     passive_start_timeout: 30.0
     # frame_id of the published fix (vehicle frame) (read-only)
     frame_id: base_link
+    # frame_id of heading/pose: world-fixed, ENU-aligned (x east, y north, z up; REP-105 map) (read-only)
+    world_frame_id: map
     # record every fix as a rosbag2 MCAP bag
     record: true
     # directory of the recorded bags

@@ -22,5 +22,6 @@
     reply_timeout: 0.5          # s to wait for the controller's reply to a command
     use_checksum: true          # append and require Zaber checksums (comm.checksum 1)
     reconnect_max: 2.0          # s, longest wait between attempts to reopen a vanished port
+    port_wait_timeout: 30.0     # s configure waits for a missing port (udev at boot); 0: fail at once
     read_timeout: 0.05          # s, longest blocking read
     batch_interval: 0.0         # s, least time between reads (0: replies read at once)

@@ -147,6 +147,12 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "frame_id", "base_link", "frame_id of the published fix (vehicle frame)", read_only=True
     ),
+    ParamSpec(
+        "world_frame_id",
+        "map",
+        "frame_id of heading/pose: world-fixed, ENU-aligned (x east, y north, z up; REP-105 map)",
+        read_only=True,
+    ),
     ParamSpec("record", True, "record every fix as a rosbag2 MCAP bag"),
     ParamSpec("bag_dir", "bags", "directory of the recorded bags"),
 )
@@ -187,6 +193,7 @@ class OrchestratorConfig:
     passive_idle_time: float
     passive_start_timeout: float
     frame_id: str
+    world_frame_id: str
     record: bool
     bag_dir: str
 
@@ -238,7 +245,7 @@ def _field_name(param: str) -> str:
 
 
 # Keys the drivers' or the simulator's parameters may share in a `/**` file.
-IGNORED_KEYS = frozenset({"use_sim_time"})
+IGNORED_KEYS = frozenset({"use_sim_time", "autostart"})  # node-level, not the fix's
 
 
 def _checked(spec: ParamSpec, value: Any) -> float | int | bool | str:

@@ -15,6 +15,8 @@ from nfs_ros.errors import ConfigError
 
 #: Variance put on the yaw of a tilt-only orientation ("not measured").
 UNKNOWN_YAW_VARIANCE = 1e6
+#: (rad/s)², of the gyro's unmeasured y and z rates in `gyro/rate` (not measured).
+UNMEASURED_RATE_VARIANCE = 1e6
 
 
 def stamp_from_ns(ns: int) -> Time:
@@ -61,6 +63,9 @@ def imu_from_rate(rate: float, variance: float, stamp_ns: int, frame_id: str) ->
     msg.angular_velocity.x = rate
     cov = [0.0] * 9
     cov[0] = variance
+    # y and z are not measured (one sensitive axis): their zeros carry no information, and a
+    # generic consumer must not fuse them (REP-145: unknown elements get a large variance)
+    cov[4] = cov[8] = UNMEASURED_RATE_VARIANCE
     msg.angular_velocity_covariance = cov
     msg.orientation_covariance[0] = -1.0
     msg.linear_acceleration_covariance[0] = -1.0

@@ -13,6 +13,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion
 from nfs_interfaces.msg import NorthFix
 from sensor_msgs.msg import Imu
 
+from nfs_ros.nodes.convert import quaternion_from_roll_pitch
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 #: Variance reported for what is not measured (position of the pose, a yaw-free tilt).
@@ -30,15 +31,21 @@ def stamp_to_time(seconds: float) -> Time:
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float) -> Quaternion:
     """REP-103 roll-pitch-yaw (fixed axes x, y, z) to a quaternion."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return Quaternion(
-        x=sr * cp * cy - cr * sp * sy,
-        y=cr * sp * cy + sr * cp * sy,
-        z=cr * cp * sy - sr * sp * cy,
-        w=cr * cp * cy + sr * sp * sy,
-    )
+    x, y, z, w = quaternion_from_roll_pitch(roll, pitch, yaw)
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def fuseable(vehicle: VehicleFix) -> str:
+    """Why the fix must not reach a filter as a unimodal Gaussian (ambiguous, unreliable), or ''.
+
+    `heading` carries every fix with its flags; `heading/imu` and `heading/pose` only these.
+    """
+    fix = vehicle.fix
+    if fix.ambiguous:
+        return "ambiguous (mirror solution possible)"
+    if not fix.reliable:
+        return f"flagged unreliable: {fix.warning}"
+    return ""
 
 
 def north_fix_message(vehicle: VehicleFix, frame_id: str) -> NorthFix:
@@ -71,7 +78,9 @@ def north_fix_message(vehicle: VehicleFix, frame_id: str) -> NorthFix:
 
 
 def heading_imu_message(vehicle: VehicleFix, frame_id: str) -> Imu:
-    """The `heading/imu` message for robot_localization: ENU orientation with its covariance."""
+    """The `heading/imu` message for robot_localization: the vehicle's orientation relative to
+    ENU (REP-145: an IMU's orientation is world-referenced, its frame_id the body's), with
+    its covariance; angular velocity and acceleration marked not measured."""
     msg = Imu()
     msg.header.stamp = stamp_to_time(vehicle.stamp)
     msg.header.frame_id = frame_id
@@ -85,11 +94,12 @@ def heading_imu_message(vehicle: VehicleFix, frame_id: str) -> Imu:
     return msg
 
 
-def heading_pose_message(vehicle: VehicleFix, frame_id: str) -> PoseWithCovarianceStamped:
-    """The `heading/pose` message: orientation as above, position unknown."""
+def heading_pose_message(vehicle: VehicleFix, world_frame_id: str) -> PoseWithCovarianceStamped:
+    """The `heading/pose` message: the vehicle's orientation as above, expressed in the
+    world-fixed ENU-aligned frame ``world_frame_id`` (REP-105: `map`); position unknown."""
     msg = PoseWithCovarianceStamped()
     msg.header.stamp = stamp_to_time(vehicle.stamp)
-    msg.header.frame_id = frame_id
+    msg.header.frame_id = world_frame_id
     msg.pose.pose.orientation = quaternion_from_rpy(vehicle.roll, vehicle.pitch, vehicle.yaw_enu)
     covariance = [0.0] * 36
     for i in (0, 7, 14):

@@ -74,7 +74,13 @@ class GyroDriver(SerialDriverNode):
             parameter_overrides=parameter_overrides,
             **kwargs,
         )
-        self.declare("data_rate_hz", 1000, "frames per second (=dr)", int_range=(1, 1000))
+        self.declare(
+            "data_rate_hz",
+            1000,
+            "frames per second (=dr)",
+            int_range=(1, 1000),
+            choices=kvh.DATA_RATES_HZ,
+        )
         self.declare(
             "rotation_format",
             "RATE",

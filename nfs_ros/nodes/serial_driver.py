@@ -11,12 +11,18 @@ from __future__ import annotations
 import gc
 import math
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -28,6 +34,8 @@ from nfs_ros.nodes.diagnostics import ERROR, OK, DeviceDiagnostics
 from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.params.files import node_main_argv
 from nfs_ros.transport.serial_port import LinkState, SerialConfig, SerialTransport
+
+PORT_WAIT_LOG_PERIOD = 5.0  # s between log lines while configure waits for a missing port
 
 
 class SerialDriverNode(LifecycleNode):
@@ -52,6 +60,7 @@ class SerialDriverNode(LifecycleNode):
     ) -> None:
         """Declare the common parameters (port, baud, protocol, frame_id are read-only)."""
         super().__init__(node_name, parameter_overrides=list(parameter_overrides or []), **kwargs)
+        self._choices: dict[str, tuple[str | int, ...]] = {}
         self.declare(
             "port", "", "serial device path or pyserial URL (socket://, loop://)", read_only=True
         )
@@ -74,6 +83,13 @@ class SerialDriverNode(LifecycleNode):
             "s, longest wait between reopen attempts",
             float_range=(0.01, 60.0),
         )
+        self.declare(
+            "port_wait_timeout",
+            30.0,
+            "s that configure waits for a missing port (udev at boot), retrying with backoff "
+            "up to reconnect_max; 0: fail at once",
+            float_range=(0.0, 600.0),
+        )
         self.declare("read_timeout", 0.05, "s, longest blocking read", float_range=(0.001, 5.0))
         self.declare(
             "batch_interval",
@@ -81,6 +97,7 @@ class SerialDriverNode(LifecycleNode):
             "s, least time between reads: fewer, larger chunks (less CPU, that much latency)",
             float_range=(0.0, 0.05),
         )
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.transport: SerialTransport | None = None
         self.diagnostics: DeviceDiagnostics | None = None
         self.active = False
@@ -98,12 +115,17 @@ class SerialDriverNode(LifecycleNode):
         read_only: bool = False,
         float_range: tuple[float, float] | None = None,
         int_range: tuple[int, int] | None = None,
-        choices: Sequence[str] = (),
+        choices: Sequence[str | int] = (),
     ) -> None:
-        """Declare one parameter with its description and range."""
+        """Declare one parameter with its description and range (or its allowed values).
+
+        Every driver parameter is read on configure: a change is refused while the node is
+        configured, and a value outside ``choices`` is refused when it is set.
+        """
         desc = ParameterDescriptor(description=description, read_only=read_only)
         if choices:
-            desc.additional_constraints = "one of: " + ", ".join(choices)
+            desc.additional_constraints = "one of: " + ", ".join(map(str, choices))
+            self._choices[name] = tuple(choices)
         if float_range is not None:
             desc.floating_point_range = [
                 FloatingPointRange(
@@ -116,6 +138,33 @@ class SerialDriverNode(LifecycleNode):
             ]
         self.declare_parameter(name, default, desc)
 
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """`ros2 param set`: refused while configured (read on configure), or outside choices.
+
+        Values given at start-up (overrides, parameter files) are being declared here; they are
+        checked by configure, which fails with the reason.
+        """
+        state = self._state_machine.current_state[1]
+        for parameter in parameters:
+            if not self.has_parameter(parameter.name):
+                continue  # being declared
+            if state != "unconfigured":
+                return SetParametersResult(
+                    successful=False,
+                    reason=(
+                        f"{parameter.name} is read on configure and the node is {state}: "
+                        "deactivate and clean up, set it, then configure again"
+                    ),
+                )
+            allowed = self._choices.get(parameter.name)
+            if allowed and parameter.value not in allowed:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{parameter.name}={parameter.value!r} not one of "
+                    + ", ".join(map(str, allowed)),
+                )
+        return SetParametersResult(successful=True)
+
     def param(self, name: str) -> Any:
         """Current value of a declared parameter."""
         return self.get_parameter(name).value
@@ -127,7 +176,7 @@ class SerialDriverNode(LifecycleNode):
             ConfigError: it is not.
         """
         value = str(self.param(name))
-        if value not in choices:
+        if value not in map(str, choices):
             raise ConfigError(f"parameter {name}={value!r} not one of {list(choices)}")
         return value
 
@@ -236,11 +285,9 @@ class SerialDriverNode(LifecycleNode):
             self.read_config()
             cfg = self.serial_config()
             transport = SerialTransport(cfg, self.on_bytes, self._on_link, self._on_reconnect)
-            transport.open()
         except (NfsError, ValueError) as exc:
             self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
-        self.transport = transport
         self.diagnostics = DeviceDiagnostics(
             self,
             name=f"{self.get_fully_qualified_name()}: {self.device_name}",
@@ -249,6 +296,15 @@ class SerialDriverNode(LifecycleNode):
             silence_timeout=self.silence_timeout(),
             values=lambda: {**self.diagnostic_values(), **self.link_values()},
         )
+        try:
+            self._open_waiting(transport, cfg)
+        except NfsError as exc:
+            self.get_logger().error(f"configure failed: {exc}")
+            self.diagnostics.set_state(ERROR, f"configure failed: {exc}")
+            self.diagnostics.publish()
+            self._teardown()
+            return TransitionCallbackReturn.FAILURE
+        self.transport = transport
         self.diagnostics.set_state(OK, f"opened {cfg.port}")
         try:
             self.create_endpoints()
@@ -260,6 +316,47 @@ class SerialDriverNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.get_logger().info(f"configured on {cfg.port}")
         return TransitionCallbackReturn.SUCCESS
+
+    def _open_waiting(self, transport: SerialTransport, cfg: SerialConfig) -> None:
+        """Open the port; while it is missing (udev may create it late at boot) retry with
+        doubling waits up to ``reconnect_max``, for ``port_wait_timeout`` s at most, with an
+        ERROR diagnostics status at every attempt.
+
+        Raises:
+            TransportError: still not open when the time is up (or at shutdown).
+        """
+        timeout = float(self.param("port_wait_timeout"))
+        started = time.monotonic()
+        wait = cfg.reconnect_min
+        attempt = 0
+        next_log = started
+        while True:
+            attempt += 1
+            try:
+                transport.open()
+                if attempt > 1:
+                    self.get_logger().info(f"{cfg.port} appeared after {attempt} attempts")
+                return
+            except TransportError as exc:
+                waited = time.monotonic() - started
+                if waited >= timeout or not self.context.ok():
+                    if attempt > 1:
+                        raise TransportError(
+                            f"{exc} (waited {waited:.1f} s, port_wait_timeout {timeout:g} s)"
+                        ) from exc
+                    raise
+                message = (
+                    f"waiting for {cfg.port} ({waited:.1f} of {timeout:g} s, attempt {attempt}): "
+                    f"{exc}"
+                )
+                assert self.diagnostics is not None
+                self.diagnostics.set_state(ERROR, message)
+                self.diagnostics.publish()
+                if time.monotonic() >= next_log:  # one line every few seconds, not per attempt
+                    self.get_logger().warning(message)
+                    next_log = time.monotonic() + PORT_WAIT_LOG_PERIOD
+                time.sleep(min(wait, max(timeout - waited, 0.0)))
+                wait = min(2.0 * wait, cfg.reconnect_max)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = True

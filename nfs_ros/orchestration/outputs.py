@@ -15,6 +15,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from nfs_ros.nodes.fix_messages import (
+    fuseable,
     heading_imu_message,
     heading_pose_message,
     north_fix_message,
@@ -88,12 +89,19 @@ class FixOutputs:
         self._status_pub.publish(self.status)
 
     def publish_fix(self, vehicle: VehicleFix, run: FixRun) -> NorthFix:
-        """Publish the fix on the three topics (and into the run's bag); the `heading` message."""
-        frame = run.config.frame_id
-        message = north_fix_message(vehicle, frame)
+        """Publish the fix on `heading` (and into the run's bag), and on `heading/imu` and
+        `heading/pose` unless it is ambiguous or unreliable; the `heading` message."""
+        config = run.config
+        message = north_fix_message(vehicle, config.frame_id)
         self._heading_pub.publish(message)
-        self._imu_pub.publish(heading_imu_message(vehicle, frame))
-        self._pose_pub.publish(heading_pose_message(vehicle, frame))
+        withheld = fuseable(vehicle)
+        if withheld:
+            self._node.get_logger().warning(
+                f"fix {withheld}: published on heading only, not on heading/imu, heading/pose"
+            )
+        else:
+            self._imu_pub.publish(heading_imu_message(vehicle, config.frame_id))
+            self._pose_pub.publish(heading_pose_message(vehicle, config.world_frame_id))
         self.last_fix = message
         with run.lock:
             if run.recorder is not None:

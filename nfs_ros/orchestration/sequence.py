@@ -332,6 +332,7 @@ def vehicle_fix(run: FixRun, fix: Fix, dwells: list[Dwell], duration: float) -> 
         boresight_offset=math.radians(config.boresight_offset_deg),
         roll=tilt_dwell.roll,
         pitch=tilt_dwell.pitch,
+        tilt_angle=tilt_dwell.angle,
         tilt_variance=tilt_dwell.tilt_variance + config.error_model().tilt_sigma ** 2,
         stamp=dwells[-1].t_end,
         duration=duration,

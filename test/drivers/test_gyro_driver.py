@@ -126,14 +126,98 @@ def test_port_vanishing_gives_error_then_streaming_resumes(
 
 
 def test_configure_fails_with_the_reason_when_the_port_is_missing(
-    ros_context: Any, tmp_path: Path
+    ros_context: Any, spinning_executor: Any, tmp_path: Path
 ) -> None:
-    driver = _driver(ros_context, str(tmp_path / "no_such_port"))
+    """After port_wait_timeout of retries (ERROR diagnostics meanwhile) configure fails."""
+    driver = _driver(
+        ros_context, str(tmp_path / "no_such_port"), port_wait_timeout=0.6, reconnect_max=0.1
+    )
+    probe = Node("probe", context=ros_context)
+    diags = Collector(probe, DiagnosticArray, "/diagnostics", sensor_qos=False)
+    spinning_executor.add(driver, probe)
     try:
         assert driver.trigger_configure() == TransitionCallbackReturn.FAILURE
         assert driver.transport is None
+        assert wait_until(lambda: any("configure failed" in m for _, m, _ in _errors(diags)))
+        messages = [m for _, m, _ in _errors(diags)]
+        assert any(m.startswith("waiting for") and "no_such_port" in m for m in messages)
+        assert "port_wait_timeout 0.6 s" in messages[-1]
     finally:
         driver.destroy_node()
+        probe.destroy_node()
+
+
+def test_configure_waits_for_a_port_that_appears_late(
+    ros_context: Any, spinning_executor: Any, rig: SimRig
+) -> None:
+    """The udev race at boot: the port appears while configure retries; then it streams."""
+    import threading
+
+    rig.gyro.vanish()
+    driver = _driver(ros_context, rig.gyro.path, data_rate_hz=250, reconnect_max=0.2)
+    probe = Node("probe", context=ros_context)
+    diags = Collector(probe, DiagnosticArray, "/diagnostics", sensor_qos=False)
+    rates = Collector(probe, Imu, "gyro/rate")
+    spinning_executor.add(driver, probe)
+    results: list[Any] = []
+    configuring = threading.Thread(target=lambda: results.append(driver.trigger_configure()))
+    try:
+        configuring.start()
+        assert wait_until(lambda: any(m.startswith("waiting for") for _, m, _ in _errors(diags)))
+        assert results == []  # still waiting
+        rig.gyro.restore()
+        configuring.join(timeout=20.0)
+        assert results == [TransitionCallbackReturn.SUCCESS]
+        assert driver.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert rates.wait_for(lambda m: len(m) >= 50)
+        name = driver.get_fully_qualified_name()
+        assert any(st.name.startswith(f"{name}: ") for a in diags.messages for st in a.status)
+    finally:
+        configuring.join(timeout=5.0)
+        driver.destroy_node()
+        probe.destroy_node()
+
+
+def test_parameters_read_on_configure_refuse_a_change_with_the_reason(
+    ros_context: Any, spinning_executor: Any
+) -> None:
+    """What `ros2 param set` does (the SetParameters service): an enumerated value outside
+    its set is refused at once; while configured every driver parameter is refused, since
+    configure is the only place it is read."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    driver = _driver(ros_context, "loop://", configure_device=False)
+    probe = Node("probe", context=ros_context)
+    spinning_executor.add(driver, probe)
+    client = AsyncParameterClient(probe, "gyro_driver")
+    assert client.wait_for_services(timeout_sec=10.0)
+
+    def set_one(name: str, value: Any) -> Any:
+        future = client.set_parameters([Parameter(name, value=value)])
+        assert wait_until(future.done)
+        return future.result().results[0]
+
+    try:
+        bad = set_one("data_rate_hz", 999)
+        assert not bad.successful and "not one of" in bad.reason and "1000" in bad.reason
+        assert not set_one("rotation_units", "GRAD").successful
+        assert set_one("data_rate_hz", 250).successful  # unconfigured: taken at configure
+        port = set_one("port", "/dev/ttyUSB7")
+        assert not port.successful and port.reason
+        assert driver.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert driver.config is not None and driver.config.output.data_rate_hz == 250
+        late = set_one("data_rate_hz", 500)
+        assert not late.successful and "read on configure" in late.reason
+        assert driver.get_parameter("data_rate_hz").value == 250
+        assert driver.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert set_one("data_rate_hz", 500).successful
+    finally:
+        driver.destroy_node()
+        probe.destroy_node()
+
+
+def _errors(diags: Collector) -> list[tuple[int, str, dict[str, str]]]:
+    return [d for d in diagnostic_levels(diags, "gyro_driver") if d[0] == 2]
 
 
 def test_bad_parameter_fails_configure(ros_context: Any, rig: SimRig) -> None:
