@@ -1,7 +1,7 @@
 """One table of declared parameters per node, what a parameter file is checked against.
 
-The orchestrator declares exactly ``ORCHESTRATOR_PARAMS`` (core/config.py). The drivers declare
-theirs in their constructors; the tables here say the same, and test/packaging checks them
+The orchestrator declares ``ORCHESTRATOR_PARAMS`` (core/config.py) and ``autostart``. The drivers
+declare theirs in their constructors; the tables here say the same, and test/packaging checks them
 against what the running nodes declare (``ros2 param describe``), so the two cannot drift.
 """
 
@@ -18,17 +18,21 @@ BUILTIN_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
+AUTOSTART = ParamSpec("autostart", True, "configure and activate at start-up", read_only=True)
+
+
 def _serial(
     baud: int, protocol: str, frame_id: str, batch_interval: float
 ) -> tuple[ParamSpec, ...]:
-    """The parameters every serial driver declares (nodes/lifecycle_main.py)."""
+    """The parameters every serial driver declares (nodes/serial_driver.py)."""
     return (
         ParamSpec("port", "", "serial device path or pyserial URL", read_only=True),
         ParamSpec("baud", baud, "line rate, baud", 50, 4_000_000, read_only=True),
         ParamSpec("protocol", protocol, "device protocol", read_only=True),
         ParamSpec("frame_id", frame_id, "frame_id of the published messages", read_only=True),
-        ParamSpec("autostart", True, "configure and activate at start-up", read_only=True),
+        AUTOSTART,
         ParamSpec("reconnect_max", 2.0, "s, longest wait between reopen attempts", 0.01, 60.0),
+        ParamSpec("port_wait_timeout", 30.0, "s configure waits for a missing port", 0.0, 600.0),
         ParamSpec("read_timeout", 0.05, "s, longest blocking read", 0.001, 5.0),
         ParamSpec("batch_interval", batch_interval, "s, least time between reads", 0.0, 0.05),
     )
@@ -76,6 +80,6 @@ NODE_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
         ("gyro_driver", GYRO_DRIVER_PARAMS),
         ("inclinometer_driver", INCLINOMETER_DRIVER_PARAMS),
         ("turntable", TURNTABLE_PARAMS),
-        ("orchestrator", ORCHESTRATOR_PARAMS),
+        ("orchestrator", (*ORCHESTRATOR_PARAMS, AUTOSTART)),
     )
 }
