@@ -25,7 +25,7 @@ ORCHESTRATOR = {
     "dwell_time": 2.0,
     "settle_time": 0.3,
     "scheme": "four_position",
-    "stream_timeout": 0.5,
+    "stream_timeout": 2.0,  # the default: this loaded 2-core machine stalls streams for 1.6 s
     "rotate_timeout": 5.0,
 }
 

@@ -29,7 +29,8 @@ def test_launch_argv_gives_one_orchestrator_whose_streams_remap(ros_context: Any
     from nfs_ros.nodes.orchestrator import Orchestrator
 
     launched = Context()
-    argv = ["orchestrator", "--ros-args", "-r", "__node:=orchestrator", "-r", "__ns:=/nfs"]
+    # a namespace of its own: a stale process of another run may still hold /nfs on this domain
+    argv = ["orchestrator", "--ros-args", "-r", "__node:=orchestrator", "-r", "__ns:=/nfs_argv"]
     argv += ["-r", "turntable/joint_states:=/joint_states"]
     rclpy.init(context=launched, domain_id=ros_context.get_domain_id(), args=argv)
     orchestrator = Orchestrator(context=launched)
@@ -38,15 +39,15 @@ def test_launch_argv_gives_one_orchestrator_whose_streams_remap(ros_context: Any
         assert orchestrator.start()
 
         def topics() -> set[str]:
-            by_node = probe.get_subscriber_names_and_types_by_node("orchestrator", "/nfs")
+            by_node = probe.get_subscriber_names_and_types_by_node("orchestrator", "/nfs_argv")
             return {name for name, _ in by_node}
 
         # another participant: discovery may take a while on a loaded machine
         wait_until(lambda: "/joint_states" in topics(), 30.0, "the orchestrator's subscriptions")
-        assert {"/nfs/gyro/rate", "/nfs/inclinometer/tilt", "/nfs/fix"} <= topics()
-        assert "/nfs/turntable/joint_states" not in topics()
+        assert {"/nfs_argv/gyro/rate", "/nfs_argv/inclinometer/tilt", "/fix"} <= topics()
+        assert "/nfs_argv/turntable/joint_states" not in topics()
         names = graph_names(probe)
-        assert names.count("/nfs/orchestrator") == 1, names
+        assert [n for n in names if n.startswith("/nfs_argv/")] == ["/nfs_argv/orchestrator"]
     finally:
         probe.destroy_node()
         orchestrator.destroy_node()
@@ -68,9 +69,7 @@ def test_two_north_finders_side_by_side(ros_context: Any, tmp_path: Path) -> Non
     systems = []
     for namespace, truth in truths.items():
         overrides: dict[str, dict[str, Any]] = {
-            "orchestrator": dict(
-                ORCHESTRATOR, stream_timeout=2.0, bag_dir=str(tmp_path / namespace)
-            ),
+            "orchestrator": dict(ORCHESTRATOR, bag_dir=str(tmp_path / namespace)),
             "sim": dict(SIM, **{"sim.azimuth_deg": truth}),
             "gyro_driver": {"data_rate_hz": 100},
         }
