@@ -51,13 +51,21 @@
       bias_instability_deg_per_h: 0.05
       # gyro rate random walk, deg/h/sqrt(h) (range 0 to 100)
       rate_random_walk_deg_per_h_per_sqrt_h: 0.0
+      # 1-sigma linear bias drift over a fix (e.g. thermal), deg/h per hour (range 0 to 100)
+      drift_rate_sigma_deg_per_h_per_h: 0.0
       # 1-sigma scale-factor error, ppm (range 0 to 100000)
       scale_factor_error_ppm: 100.0
       # expected gyro sample rate (0: not checked); below 90 % fails the fix (range 0 to 100000)
       expected_rate_hz: 0.0
     tilt:
-      # 1-sigma error of the measured tilt per position, deg (range 0 to 5)
+      # 1-sigma error of the mean roll and pitch per position, deg (range 0 to 5)
       sigma_deg: 0.005
+      # 1-sigma inclinometer bias per axis, deg (prior; estimated with the tilt) (range 0 to 10)
+      bias_sigma_deg: 0.05
+      # 1-sigma inclinometer scale-factor error, ppm (range 0 to 100000)
+      scale_factor_error_ppm: 2000.0
+      # 1-sigma inclinometer axes vs gyro axis, about the turntable axis, deg (range 0 to 10)
+      misalignment_deg: 0.1
       # refuse a fix without inclinometer data
       required: true
       # largest platform roll/pitch accepted, deg (range 0 to 45)
@@ -65,6 +73,8 @@
     turntable:
       # 1-sigma error of the turntable angle per position, deg (range 0 to 5)
       index_sigma_deg: 0.005
+      # 1-sigma error of the encoder zero vs the vehicle axis (boresight), deg (range 0 to 10)
+      zero_sigma_deg: 0.0
     multi_position:
       # positions of multi_position (range 3 to 72)
       count: 6

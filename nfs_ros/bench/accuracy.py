@@ -156,14 +156,14 @@ def solve_many(
 ) -> BatchResult:
     """solve() for many fixes of one layout in one solve_batch call."""
     inputs = [
-        batch_input(d, float(lat), scheme) for d, lat in zip(fixes, latitudes, strict=True)
+        batch_input(d, float(lat)) for d, lat in zip(fixes, latitudes, strict=True)
     ]
     return solve_batch(scheme, _stack(inputs), config.error_model())
 
 
 def _floors(config: OrchestratorConfig) -> tuple[float, float]:
     # the dwell statistics exactly as the orchestrator's and replay's segmenter finish them
-    return DwellSegmenter.for_config(config)._floors
+    return DwellSegmenter.for_config(config)._arw_floor, 0.0
 
 
 def simulate_cell(

@@ -4,7 +4,8 @@ The variance of the mean uses batch means: the samples are grouped in consecutiv
 (between ``batch_count`` and ``2·batch_count`` of them; two neighbours merge when the list is
 full, so the batch length doubles as the dwell grows). Correlated noise (bias instability,
 rate random walk) makes batch means scatter more than white noise would, which the estimate
-then includes.
+then includes. No bias-instability floor is added here: the estimator models the drifting bias
+once, as the covariance of the dwell means (core.model.bias_mean_covariance).
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from nfs_ros.core.model import FLICKER_ALLAN_FACTOR
 from nfs_ros.core.types import Dwell
 from nfs_ros.errors import EstimationError
 
@@ -47,7 +47,8 @@ class DwellAccumulator:
         self._t_first = math.nan
         self._t_last = math.nan
         self._tilt_n = 0
-        self._roll_sum = 0.0
+        self._roll_mean = 0.0
+        self._roll_m2 = 0.0
         self._pitch_mean = 0.0
         self._pitch_m2 = 0.0
 
@@ -178,9 +179,10 @@ class DwellAccumulator:
             if n:
                 acc._t_first, acc._t_last = float(ts[r, 0]), float(ts[r, -1])
             if tilt is not None and tilt[0].shape[1]:
-                p = tilt[1][r]
-                acc._tilt_n, acc._roll_sum = p.size, float(tilt[0][r].sum())
-                acc._pitch_mean = float(p.mean())
+                rl, p = tilt[0][r], tilt[1][r]
+                acc._tilt_n = p.size
+                acc._roll_mean, acc._pitch_mean = float(rl.mean()), float(p.mean())
+                acc._roll_m2 = float(((rl - acc._roll_mean) ** 2).sum())
                 acc._pitch_m2 = float(((p - acc._pitch_mean) ** 2).sum())
             out.append(acc)
         return out
@@ -190,7 +192,9 @@ class DwellAccumulator:
         if not (math.isfinite(roll) and math.isfinite(pitch)):
             raise EstimationError(f"non-finite tilt sample roll={roll!r} pitch={pitch!r}")
         self._tilt_n += 1
-        self._roll_sum += roll
+        dr = roll - self._roll_mean
+        self._roll_mean += dr / self._tilt_n
+        self._roll_m2 += dr * (roll - self._roll_mean)
         d = pitch - self._pitch_mean
         self._pitch_mean += d / self._tilt_n
         self._pitch_m2 += d * (pitch - self._pitch_mean)
@@ -210,16 +214,14 @@ class DwellAccumulator:
         """Per-sample standard deviation so far (rad/s), NaN with fewer than 2 samples."""
         return math.sqrt(self._m2 / (self._n - 1)) if self._n > 1 else math.nan
 
-    def finish(self, arw_floor: float = 0.0, bias_instability_floor: float = 0.0) -> Dwell:
+    def finish(self, arw_floor: float = 0.0) -> Dwell:
         """Close the dwell.
 
         Args:
             arw_floor: configured ARW N (rad/√s): the variance of the mean is at least N²/T.
-            bias_instability_floor: configured B (rad/s): adds (0.664·B)² to that floor (the
-                flicker Allan variance at the dwell length).
 
         Returns:
-            The Dwell; ``mean_rate_variance`` = max(batch-means estimate, floor).
+            The Dwell; ``mean_rate_variance`` = max(batch-means estimate, N²/T).
 
         Raises:
             EstimationError: fewer than 2 samples.
@@ -238,16 +240,11 @@ class DwellAccumulator:
             var_mean = float(np.var(batches, ddof=1)) * self._batch_len / self._n
         else:
             var_mean = self._m2 / (self._n - 1) / self._n
-        floor = arw_floor**2 / duration + (FLICKER_ALLAN_FACTOR * bias_instability_floor) ** 2
-        var_mean = max(var_mean, floor)
-        if self._tilt_n:
-            roll = self._roll_sum / self._tilt_n
-            pitch = self._pitch_mean
-            tilt_var = (
-                self._pitch_m2 / (self._tilt_n - 1) / self._tilt_n if self._tilt_n > 1 else 0.0
-            )
-        else:
-            roll = pitch = tilt_var = 0.0
+        var_mean = max(var_mean, arw_floor**2 / duration)
+        roll, pitch = self._roll_mean, self._pitch_mean
+        k = self._tilt_n
+        roll_var = self._roll_m2 / (k - 1) / k if k > 1 else 0.0
+        tilt_var = self._pitch_m2 / (k - 1) / k if k > 1 else 0.0
         return Dwell(
             angle=self.angle,
             mean_rate=self._mean,
@@ -261,4 +258,5 @@ class DwellAccumulator:
             tilt_variance=tilt_var,
             rate_std=self.std,
             role=self.role,
+            roll_variance=roll_var,
         )

@@ -55,9 +55,41 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         0.0,
         100.0,
     ),
+    ParamSpec(
+        "gyro.drift_rate_sigma_deg_per_h_per_h",
+        0.0,
+        "1-sigma linear bias drift over a fix (e.g. thermal), deg/h per hour",
+        0.0,
+        100.0,
+    ),
     ParamSpec("gyro.scale_factor_error_ppm", 100.0, "1-sigma scale-factor error, ppm", 0.0, 1e5),
     ParamSpec(
-        "tilt.sigma_deg", 0.005, "1-sigma error of the measured tilt per position, deg", 0.0, 5.0
+        "tilt.sigma_deg",
+        0.005,
+        "1-sigma error of the mean roll and pitch per position, deg",
+        0.0,
+        5.0,
+    ),
+    ParamSpec(
+        "tilt.bias_sigma_deg",
+        0.05,
+        "1-sigma inclinometer bias per axis, deg (prior; estimated with the tilt)",
+        0.0,
+        10.0,
+    ),
+    ParamSpec(
+        "tilt.scale_factor_error_ppm",
+        2000.0,
+        "1-sigma inclinometer scale-factor error, ppm",
+        0.0,
+        1e5,
+    ),
+    ParamSpec(
+        "tilt.misalignment_deg",
+        0.1,
+        "1-sigma inclinometer axes vs gyro axis, about the turntable axis, deg",
+        0.0,
+        10.0,
     ),
     ParamSpec(
         "turntable.index_sigma_deg",
@@ -65,6 +97,13 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         "1-sigma error of the turntable angle per position, deg",
         0.0,
         5.0,
+    ),
+    ParamSpec(
+        "turntable.zero_sigma_deg",
+        0.0,
+        "1-sigma error of the encoder zero vs the vehicle axis (boresight), deg",
+        0.0,
+        10.0,
     ),
     ParamSpec(
         "boresight_offset_deg",
@@ -170,9 +209,14 @@ class OrchestratorConfig:
     arw_deg_per_sqrt_h: float
     bias_instability_deg_per_h: float
     rate_random_walk_deg_per_h_per_sqrt_h: float
+    drift_rate_sigma_deg_per_h_per_h: float
     scale_factor_error_ppm: float
     tilt_sigma_deg: float
+    tilt_bias_sigma_deg: float
+    tilt_scale_factor_error_ppm: float
+    tilt_misalignment_deg: float
     index_sigma_deg: float
+    zero_sigma_deg: float
     boresight_offset_deg: float
     scheme: str
     dwell_time: float
@@ -225,6 +269,11 @@ class OrchestratorConfig:
             tilt_sigma_deg=self.tilt_sigma_deg,
             index_sigma_deg=self.index_sigma_deg,
             rate_random_walk_deg_per_h_per_sqrt_h=self.rate_random_walk_deg_per_h_per_sqrt_h,
+            tilt_bias_sigma_deg=self.tilt_bias_sigma_deg,
+            tilt_scale_factor_error_ppm=self.tilt_scale_factor_error_ppm,
+            tilt_misalignment_deg=self.tilt_misalignment_deg,
+            zero_sigma_deg=self.zero_sigma_deg,
+            drift_rate_sigma_deg_per_h_per_h=self.drift_rate_sigma_deg_per_h_per_h,
         )
 
     @property

@@ -1,174 +1,274 @@
-"""Heading estimators and their error model.
+"""Heading estimator (every scheme) and its error model.
 
-Two estimator kinds serve every scheme:
+One estimator serves every scheme; the scheme only decides where the turntable stops.
 
-- ``cos`` (two_position, symmetric_two_position): main dwells on one axis (θ_ref and θ_ref + π).
-  Weighted least squares of the tilt-compensated rates
-  y_i = U_i − Ω·sin φ·sin α_i  on  [Ω·cos φ·cos α_i·cos δ_i, 1, (t_i − t̄)]
-  gives c = cos(γ − θ_ref); for two equal dwells this is exactly eq. (4) with eq. (14); a drift
-  column is used when the dwell order makes it free (0-180-0 with T/2, T, T/2 cancels a linear
-  drift). γ − θ_ref = ±arccos c, the sign from the short quadrant dwell (or ``ambiguous``).
-- ``ls`` (four_position, multi_position, adaptive, bags): weighted least squares of y_i on
-  [cos α_i·cos θ_i, cos α_i·sin θ_i, 1, (t_i − t̄)] gives A ∝ cos γ, B ∝ sin γ;
-  γ = atan2(B, A) needs neither the scale factor nor the latitude (except in the small tilt
-  term).
+1. The base normal (tilt and its direction) and the inclinometer bias from the mean readings of
+   every dwell (geometry.estimate_base_normal).
+2. The exact 3-D model of every dwell mean (model.rate_coefficients, the known Earth-rate
+   magnitude): U_i = a_i·cos γ + b_i·sin γ + c_i + bias + drift·(t_i − t̄) + e,
+   e ~ N(0, Σ), Σ = white noise (diagonal) + the bias-instability and rate-random-walk
+   covariance of the dwell means (model.bias_mean_covariance): the drifting bias is counted
+   once, here, and nowhere else.
+3. Generalised least squares over every dwell (the quadrant dwell included). Bias and drift
+   enter linearly, so the residual sum RSS(γ) = v(γ)ᵀ·Q·v(γ), v = (1, cos γ, sin γ), is a
+   degree-2 trigonometric polynomial of γ alone: it is minimised globally (grid, then Newton);
+   there is no arccos and no singularity at γ − θ = 0 or π. RSS(γ)/2 is also the exact negative
+   log-posterior of γ (flat prior, bias and drift integrated out), so the gyro-noise variance is
+   the posterior's second moment about the estimate, computed on the grid: honest where the
+   likelihood is not Gaussian (near the axis of a two-position fix, poor geometry, near a pole).
+4. The other sources through the estimator's first-order sensitivities (implicit-function
+   derivatives by central differences): scale factor, encoder angles, latitude, the base normal
+   (per-position inclinometer error and bias prior, through the covariance of step 1),
+   inclinometer scale factor and misalignment; the encoder zero 1:1.
 
-Error model: every source is propagated through the scheme's own estimator with central finite
-differences of the estimator itself (Jacobians w.r.t. the dwell means, elevations, encoder
-angles, and the latitude used); the scale factor through J_U·(Earth-rate part of U). Noise is
-diagonal (data, with the configured ARW as floor); drift is J·C_b·Jᵀ with C_b the covariance
-of the dwell means under bias instability and rate random walk (model.bias_mean_covariance).
-For the ``cos`` kind the propagation is done for c, and the arccos is then propagated exactly
-(posterior of γ on a grid, with the sign evidence of the quadrant dwell), so near γ = 0 or π the
-variance stays honest and the fix says it is not reliable.
+A linear drift column is estimated (per fix) when it inflates the heading variance by at most
+DRIFT_INFLATION_LIMIT, e.g. 0-180-0 with T/2, T, T/2, where a linear drift cancels.
+
+Reliability (Fix.reliable, each failed condition adds its sentence to Fix.warning):
+- ``nonlinear``: the posterior variance differs from the linearised one by more than
+  NONLINEAR_RATIO either way (the first-order model does not describe the error);
+- ``second solution``: another local minimum of RSS has a relative likelihood above
+  SECOND_SOLUTION_LIKELIHOOD (and the fix is not flagged ``ambiguous`` by design);
+- ``geometry``: the positions' Fisher information for γ is below 1/GEOMETRY_RATIO² of the best
+  schedule of the same dwells (axis east-west half the time);
+- ``latitude``: |φ| > RELIABLE_LATITUDE (Ω·cos φ small; tilt and latitude errors grow as tan φ).
+Refused (EstimationError): non-finite data, |φ| ≥ 89°, all dwells at one angle, and rates that
+do not fit the Earth-rate model (RSS beyond the χ² quantile of MISFIT_P).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2
 
-from nfs_ros.core.model import bias_mean_covariance
+from nfs_ros.core.geometry import BaseNormal, estimate_base_normal, rotate_xy, tilt_of
+from nfs_ros.core.model import bias_mean_covariance, rate_coefficients
 from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel, Fix
 from nfs_ros.core.units import EARTH_RATE, wrap_2pi, wrap_pi
 from nfs_ros.errors import EstimationError
 
 Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 #: Dwells whose angles agree within this are one position (rad).
 ANGLE_TOLERANCE = math.radians(1.0)
 #: A drift column is estimated when it inflates the heading variance by at most this factor.
 DRIFT_INFLATION_LIMIT = 1.05
-#: |cos γ| may exceed 1 by this many σ before the data are refused.
-COS_EXCESS_SIGMAS = 5.0
-#: Reliability: exact / first-order variance above this, or |sin γ| below this many σ_c.
+#: Reliability thresholds (module docstring).
 NONLINEAR_RATIO = 1.25
-SIN_SIGMAS = 4.0
+SECOND_SOLUTION_LIKELIHOOD = 1e-3
+GEOMETRY_RATIO = 10.0
+RELIABLE_LATITUDE = math.radians(85.0)
+#: Refuse rates whose misfit has a χ² tail probability below this (≈ 5σ).
+MISFIT_P = 5.7e-7
 #: Pooled noise replaces the ARW floor only when it exceeds it by this factor of its own
 #: relative standard error (√(2/ν)), and a single dwell only when 3× above the pooled level.
 NOISE_SIGNIFICANCE = 3.0
 BATCH_DOF = 15.0
-_GRID = 801
+#: Grids of the posterior: the whole circle, and a fine one around each local minimum.
+_GLOBAL_GRID = 720
+_LOCAL_GRID = 201
+_LOCAL_HALF_WIDTH_SIGMAS = 10.0
+_NEWTON_STEPS = 8
 _MIN_VARIANCE = 1e-24
 
-_H_U = 1e-9
 _H_ANGLE = 1e-6
+_H_SCALE = 1e-6
 
 
 @dataclass(frozen=True)
 class BatchInput:
-    """R fixes of one layout (n dwells each): arrays (R, n) unless noted."""
+    """R fixes of n dwells each: arrays (R, n) unless noted (SI units).
+
+    Attributes:
+        theta: encoder angle of each dwell (rad, CCW).
+        rate: mean gyro rate (rad/s).
+        t_start, t_end: dwell start and end (s).
+        rate_var: data variance of each mean rate ((rad/s)²).
+        roll, pitch: mean inclinometer roll and pitch (rad, ZYX).
+        roll_var, pitch_var: data variance of those means (rad²).
+        latitude: latitude used, (R,) rad.
+    """
 
     theta: Array
     rate: Array
-    alpha: Array
     t_start: Array
     t_end: Array
-    rate_var: Array  # data variance of each mean
-    tilt_var: Array
-    latitude: Array  # (R,)
-    main: NDArray[np.bool_]  # (n,)
-    quadrant: NDArray[np.bool_]  # (n,)
+    rate_var: Array
+    roll: Array
+    pitch: Array
+    roll_var: Array
+    pitch_var: Array
+    latitude: Array
 
 
 @dataclass(frozen=True)
 class BatchResult:
-    """Results of solve_batch, arrays (R,) unless noted."""
+    """Results of solve_batch, arrays (R,) unless noted; ``warnings`` lists the failed
+    reliability conditions of each row, ``reason`` why an invalid row was refused."""
 
     azimuth: Array
     variance: Array
     budget: dict[str, Array]
     gyro_bias: Array
     gyro_drift: Array
-    ambiguous: NDArray[np.bool_]
+    ambiguous: BoolArray
     alternative: Array
-    reliable: NDArray[np.bool_]
+    reliable: BoolArray
     linear_variance: Array
-    valid: NDArray[np.bool_]
+    valid: BoolArray
     reason: list[str]
-    drift_estimated: bool
+    warnings: list[list[str]]
+    drift_estimated: BoolArray
+    base: BaseNormal
 
 
-def _wls(x: Array, y: Array, w: Array) -> tuple[Array, Array]:
-    """Batched weighted least squares: x (R,n,p), y (R,n), w (R,n) → (coef (R,p), inv (R,p,p))."""
-    xw = x * w[:, :, None]
-    m = np.einsum("rnp,rnq->rpq", xw, x)
-    inv = np.linalg.inv(m)
-    coef = np.einsum("rpq,rq->rp", inv, np.einsum("rnp,rn->rp", xw, y))
-    return coef, inv
+# -- the model ------------------------------------------------------------------------------
 
 
-def _ls_core(
-    u: Array, alpha: Array, theta: Array, tmid: Array, w: Array, lat: Array, drift: bool
+def _coefficients(
+    theta: Array, up_xy: Array, lat: Array, scale: Array | float = 0.0
 ) -> tuple[Array, Array, Array]:
-    y = u - EARTH_RATE * np.sin(lat)[:, None] * np.sin(alpha)
-    ca = np.cos(alpha)
-    cols = [ca * np.cos(theta), ca * np.sin(theta), np.ones_like(u)]
-    if drift:
-        cols.append(tmid - tmid.mean(axis=1, keepdims=True))
-    coef, _ = _wls(np.stack(cols, axis=2), y, w)
-    gamma = np.arctan2(coef[:, 1], coef[:, 0])
-    return gamma, coef[:, 2], coef[:, 3] if drift else np.zeros_like(gamma)
+    roll, pitch = tilt_of(up_xy)
+    k = 1.0 + np.asarray(scale, dtype=float)
+    a, b, c = rate_coefficients(theta, lat[:, None], roll[:, None], pitch[:, None])
+    if np.ndim(k):
+        k = k[:, None]
+    return k * a, k * b, k * c
 
 
-def _cos_core(
-    u: Array,
-    alpha: Array,
-    theta: Array,
-    tmid: Array,
-    w: Array,
-    lat: Array,
-    drift: bool,
-    ref: Array,
-    sign: Array,
-) -> tuple[Array, Array, Array]:
-    """c = cos(γ − θ_ref) from main dwells only (w = 0 elsewhere)."""
-    delta = theta - ref[:, None]
-    omh = EARTH_RATE * np.cos(lat)[:, None] * np.cos(alpha)
-    y0 = u - EARTH_RATE * np.sin(lat)[:, None] * np.sin(alpha)
-    cols = [omh * np.cos(delta), np.ones_like(u)]
-    if drift:
-        tw = (tmid * w).sum(axis=1, keepdims=True) / w.sum(axis=1, keepdims=True)
-        cols.append(tmid - tw)
-    x = np.stack(cols, axis=2)
-    s = np.zeros(u.shape[0])
-    for _ in range(3):  # the sin(δ) offset of imperfect 180° steps, from the current estimate
-        coef, _ = _wls(x, y0 - omh * np.sin(delta) * s[:, None], w)
-        s = sign * np.sqrt(np.clip(1.0 - coef[:, 0] ** 2, 0.0, None))
-    return coef[:, 0], coef[:, 1], coef[:, 2] if drift else np.zeros_like(s)
+def _projector(sigma_inv: Array, x: Array) -> Array:
+    """P = Σ⁻¹ − Σ⁻¹X(XᵀΣ⁻¹X)⁻¹XᵀΣ⁻¹: the GLS residual form after the nuisance columns X."""
+    sx = sigma_inv @ x
+    return np.asarray(
+        sigma_inv - sx @ np.linalg.solve(np.swapaxes(x, 1, 2) @ sx, np.swapaxes(sx, 1, 2))
+    )
 
 
-def _drift_allowed(kind: str, b: BatchInput, w: Array, tmid: Array) -> bool:
-    """Estimate a drift when it costs at most DRIFT_INFLATION_LIMIT in heading variance
-    (judged on the first row, at its no-drift heading for the ``ls`` kind)."""
-    used = b.main if kind == "cos" else np.ones_like(b.main)
-    if used.sum() < (3 if kind == "cos" else 4):  # parameters including the drift
-        return False
-    th, al = b.theta[:1], b.alpha[:1]
-    wt = w[:1] * used
-    if kind == "cos":
-        ref = th[:, int(np.argmax(b.main))]
-        base = [np.cos(th - ref[:, None]), np.ones_like(th)]
-        direction = np.array([1.0, 0.0, 0.0])
-    else:
-        base = [np.cos(al) * np.cos(th), np.cos(al) * np.sin(th), np.ones_like(th)]
-        g = _ls_core(b.rate[:1], al, th, tmid[:1], wt, b.latitude[:1], False)[0][0]
-        direction = np.array([-math.sin(g), math.cos(g), 0.0, 0.0])
-    tm = tmid[:1] - (tmid[:1] * wt).sum() / wt.sum()
-    try:
-        _, inv0 = _wls(np.stack(base, axis=2), np.zeros_like(th), wt)
-        _, inv1 = _wls(np.stack([*base, tm], axis=2), np.zeros_like(th), wt)
-    except np.linalg.LinAlgError:
-        return False
-    d0 = direction[: inv0.shape[1]]
-    d1 = np.concatenate([direction, [0.0]])[: inv1.shape[1]]
-    var0 = d0 @ inv0[0] @ d0
-    var1 = d1 @ inv1[0] @ d1
-    return bool(np.isfinite(var1) and var1 <= DRIFT_INFLATION_LIMIT * var0)
+def _gls(sigma_inv: Array, x: Array, y: Array) -> Array:
+    """GLS coefficients (R, p) of y (R, n) on the columns x (R, n, p)."""
+    sx = sigma_inv @ x
+    rhs = np.einsum("rnp,rn->rp", sx, y)[:, :, None]
+    return np.asarray(np.linalg.solve(np.swapaxes(x, 1, 2) @ sx, rhs)[:, :, 0])
+
+
+def _nuisance(tmid: Array, drift: BoolArray) -> Array:
+    """Columns of bias and (where ``drift``) drift: (R, n, 2); a zero column is no column."""
+    centred = tmid - tmid.mean(axis=1, keepdims=True)
+    scale = np.maximum(np.abs(centred).max(axis=1, keepdims=True), 1.0)
+    d = np.where(drift[:, None], centred / scale, 0.0)
+    return np.stack([np.ones_like(tmid), d], axis=2)
+
+
+def _quadratic_form(u: Array, a: Array, b: Array, c: Array, p: Array) -> Array:
+    """Q (R, 3, 3) with RSS(γ) = vᵀQv, v = (1, cos γ, sin γ)."""
+    z = np.stack([u - c, -a, -b], axis=2)
+    return np.asarray(np.swapaxes(z, 1, 2) @ p @ z)
+
+
+def _rss(q: Array, g: Array) -> Array:
+    """RSS at angles g (R, m) for forms q (R, 3, 3)."""
+    c, s = np.cos(g), np.sin(g)
+    return (
+        q[:, 0, 0, None]
+        + 2 * q[:, 0, 1, None] * c
+        + 2 * q[:, 0, 2, None] * s
+        + q[:, 1, 1, None] * c * c
+        + 2 * q[:, 1, 2, None] * c * s
+        + q[:, 2, 2, None] * s * s
+    )
+
+
+def _rss_d1(q: Array, g: Array) -> Array:
+    c, s = np.cos(g), np.sin(g)
+    return (
+        -2 * q[:, 0, 1] * s
+        + 2 * q[:, 0, 2] * c
+        + (q[:, 2, 2] - q[:, 1, 1]) * np.sin(2 * g)
+        + 2 * q[:, 1, 2] * np.cos(2 * g)
+    )
+
+
+def _rss_d2(q: Array, g: Array) -> Array:
+    c, s = np.cos(g), np.sin(g)
+    return (
+        -2 * q[:, 0, 1] * c
+        - 2 * q[:, 0, 2] * s
+        + 2 * (q[:, 2, 2] - q[:, 1, 1]) * np.cos(2 * g)
+        - 4 * q[:, 1, 2] * np.sin(2 * g)
+    )
+
+
+def _fisher(a: Array, b: Array, p: Array, g: Array) -> Array:
+    """Fisher information of γ at g (R,): y_γᵀ P y_γ, y_γ = −∂(model)/∂γ."""
+    yg = a * np.sin(g)[:, None] - b * np.cos(g)[:, None]
+    return np.asarray(np.einsum("ri,rij,rj->r", yg, p, yg))
+
+
+def _newton(q: Array, g: Array) -> Array:
+    for _ in range(_NEWTON_STEPS):
+        d2 = _rss_d2(q, g)
+        step = np.where(d2 > 0, -_rss_d1(q, g) / np.where(d2 > 0, d2, 1.0), 0.0)
+        g = g + np.clip(step, -0.05, 0.05)
+    return g
+
+
+def _minima(q: Array) -> tuple[Array, Array, Array]:
+    """The two lowest local minima of RSS on the circle: (γ1, γ2, RSS2 − RSS1), γ2 = NaN and
+    the difference inf where there is one."""
+    grid = np.linspace(0.0, 2 * math.pi, _GLOBAL_GRID, endpoint=False)
+    r = q.shape[0]
+    vals = _rss(q, np.broadcast_to(grid, (r, grid.size)))
+    local = (vals <= np.roll(vals, 1, axis=1)) & (vals < np.roll(vals, -1, axis=1))
+    masked = np.where(local, vals, np.inf)
+    order = np.argsort(masked, axis=1)[:, :2]
+    rows = np.arange(r)
+    g1 = _newton(q, grid[order[:, 0]])
+    has2 = np.isfinite(masked[rows, order[:, 1]])
+    g2 = _newton(q, grid[order[:, 1]])
+    # two grid minima may converge to one
+    has2 &= np.abs(wrap_pi(g2 - g1)) > 2 * (2 * math.pi / _GLOBAL_GRID)
+    r1 = _rss(q, g1[:, None])[:, 0]
+    r2 = _rss(q, g2[:, None])[:, 0]
+    swap = has2 & (r2 < r1)
+    g1, g2 = np.where(swap, g2, g1), np.where(swap, g1, g2)
+    gap = np.where(has2, np.abs(r2 - r1), np.inf)
+    return g1, np.where(has2, g2, np.nan), gap
+
+
+def _posterior_variance(
+    q: Array, gamma: Array, centres: Array, widths: Array, half: Array
+) -> Array:
+    """E[wrap(γ − γ̂)²] under p(γ) ∝ exp(−RSS/2) on the circle (trapezoid over the global grid
+    plus fine grids around ``centres`` (R, k) of half-widths ``widths``); where ``half`` holds
+    an alternative angle (ambiguous fixes) only the half-circle nearer γ̂ counts."""
+    r = q.shape[0]
+    parts = [
+        np.broadcast_to(np.linspace(-math.pi, math.pi, _GLOBAL_GRID + 1), (r, _GLOBAL_GRID + 1))
+    ]
+    u = np.linspace(-1.0, 1.0, _LOCAL_GRID)
+    for k in range(centres.shape[1]):
+        ok = np.isfinite(centres[:, k])
+        c = np.where(ok, wrap_pi(centres[:, k] - gamma), 0.0)
+        parts.append(wrap_pi(c[:, None] + widths[:, k, None] * u[None, :]))
+    d = np.sort(np.concatenate(parts, axis=1), axis=1)
+    rss = _rss(q, gamma[:, None] + d)
+    dens = np.exp(-(rss - rss.min(axis=1, keepdims=True)) / 2)
+    alt = np.isfinite(half)
+    other = np.abs(wrap_pi(gamma[:, None] + d - np.where(alt, half, 0.0)[:, None]))
+    dens = np.where(alt[:, None] & (other < np.abs(d)), 0.0, dens)
+    mass = np.trapezoid(dens, d, axis=1)
+    second = np.trapezoid(dens * d * d, d, axis=1)
+    return np.asarray(second / np.maximum(mass, 1e-300))
+
+
+# -- the data -------------------------------------------------------------------------------
 
 
 def _noise_variance(b: BatchInput, errors: ErrorModel) -> Array:
@@ -182,70 +282,17 @@ def _noise_variance(b: BatchInput, errors: ErrorModel) -> Array:
     level = np.where(significant | (floor <= 0.0), np.maximum(pooled, floor), floor)
     per = level[:, None] / dur
     outlier = b.rate_var > 3.0 * per
-    return np.where(outlier, b.rate_var, per)
-
-
-def _jac(
-    fun: object, args: dict[str, Array], names: Sequence[tuple[str, float]], angular: bool
-) -> dict[str, Array]:
-    """Central differences of fun(**args) → (R,) w.r.t. each column of each named (R,n)/(R,)
-    argument (output differences wrapped to (−π, π] when ``angular``); returns
-    {name: (R,n) or (R,)}."""
-    r = next(iter(args.values())).shape[0]
-    pert: list[dict[str, Array]] = []
-    index: list[tuple[str, int, float]] = []
-    for name, h in names:
-        a = args[name]
-        cols = a.shape[1] if a.ndim == 2 else 1
-        for j in range(cols):
-            for sgn in (1.0, -1.0):
-                d = {k: v for k, v in args.items()}
-                ap = a.copy()
-                if a.ndim == 2:
-                    ap[:, j] += sgn * h
-                else:
-                    ap += sgn * h
-                d[name] = ap
-                pert.append(d)
-            index.append((name, j, h))
-    stacked = {k: np.concatenate([p[k] for p in pert], axis=0) for k in args}
-    out = np.asarray(fun(**stacked)).reshape(len(pert), r)  # type: ignore[operator]
-    res: dict[str, Array] = {}
-    for i, (name, j, h) in enumerate(index):
-        diff = out[2 * i] - out[2 * i + 1]
-        if angular:
-            diff = wrap_pi(diff)
-        val = diff / (2 * h)
-        a = args[name]
-        if a.ndim == 2:
-            res.setdefault(name, np.zeros_like(a))[:, j] = val
-        else:
-            res[name] = val
-    return res
-
-
-def _budget(
-    jac: dict[str, Array],
-    earth: Array,
-    noise_var: Array,
-    cb: Array,
-    b: BatchInput,
-    errors: ErrorModel,
-) -> dict[str, Array]:
-    ju = jac["u"]
-    return {
-        "noise": (ju**2 * noise_var).sum(axis=1),
-        "drift": np.einsum("ri,rij,rj->r", ju, cb, ju),
-        "scale_factor": (ju * earth).sum(axis=1) ** 2 * errors.scale_factor_sigma**2,
-        "tilt": (jac["alpha"] ** 2 * (errors.tilt_sigma**2 + b.tilt_var)).sum(axis=1),
-        "indexing": (jac["theta"] ** 2).sum(axis=1) * errors.index_sigma**2,
-        "latitude": jac["lat"] ** 2 * errors.latitude_sigma**2,
-    }
+    return np.asarray(np.maximum(np.where(outlier, b.rate_var, per), _MIN_VARIANCE))
 
 
 def _bias_cov(b: BatchInput, errors: ErrorModel) -> Array:
+    """Covariance of the dwell means from the drifting bias: bias instability, rate random walk
+    and a linear drift of random rate (its mean over a dwell is the rate times the mid-time)."""
+    tmid = 0.5 * (b.t_start + b.t_end) - b.t_start[:, :1]
+    out = errors.drift_rate_sigma**2 * np.einsum("ri,rj->rij", tmid, tmid)
+    if errors.bias_instability <= 0.0 and errors.rate_random_walk <= 0.0:
+        return np.asarray(out)
     cache: dict[bytes, Array] = {}
-    out = np.zeros((b.theta.shape[0], b.theta.shape[1], b.theta.shape[1]))
     t0 = b.t_start - b.t_start[:, :1]
     t1 = b.t_end - b.t_start[:, :1]
     for r in range(out.shape[0]):
@@ -254,201 +301,215 @@ def _bias_cov(b: BatchInput, errors: ErrorModel) -> Array:
             cache[key] = bias_mean_covariance(
                 t0[r], t1[r], errors.bias_instability, errors.rate_random_walk
             )
-        out[r] = cache[key]
-    return out
+        out[r] += cache[key]
+    return np.asarray(out)
 
 
-def _phi(z: Array) -> Array:
-    """Standard normal CDF (Abramowitz–Stegun 7.1.26 erf, |error| < 1.5e-7)."""
-    x = np.abs(z) / math.sqrt(2.0)
-    t = 1.0 / (1.0 + 0.3275911 * x)
-    poly = t * (
-        0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))
-    )
-    erf = 1.0 - poly * np.exp(-x * x)
-    return np.asarray(0.5 * (1.0 + np.sign(z) * erf))
+def _axis_only(theta: Array) -> BoolArray:
+    """Rows whose dwells all lie on one axis (θ_ref or θ_ref + π): the mirror is not seen."""
+    d = wrap_pi(theta - theta[:, :1])
+    on = (np.abs(d) <= ANGLE_TOLERANCE) | (np.abs(np.abs(d) - math.pi) <= ANGLE_TOLERANCE)
+    return np.asarray(on.all(axis=1))
 
 
-def _exact_arccos(
-    c: Array, var_c: Array, s_hat: Array, var_s: Array, sign: Array, has_quadrant: bool
-) -> Array:
-    """E[(ψ − ψ̂)²] under the posterior of ψ = γ − θ_ref given ĉ ~ N(cos ψ, var_c), the
-    quadrant evidence (the sign of ŝ, ŝ ~ N(sin ψ, var_s), when present) and a uniform prior
-    on ψ; ψ̂ = sign·arccos ĉ. Without quadrant data the chosen branch only (ambiguous fix)."""
-    sc = np.sqrt(var_c)
-    lo = np.arccos(np.clip(c + 8 * sc, -1, 1))
-    hi = np.arccos(np.clip(c - 8 * sc, -1, 1))
-    u = np.linspace(0.0, 1.0, _GRID)[None, :]
-    psi = lo[:, None] + (hi - lo)[:, None] * u  # branch ψ ≥ 0
-    logl = -((np.cos(psi) - c[:, None]) ** 2) / (2 * var_c[:, None])
-    psi_hat = (sign * np.arccos(np.clip(c, -1, 1)))[:, None]
-    if has_quadrant:
-        # only the sign of ŝ is used by the estimator, so only its evidence enters here
-        z = np.sign(s_hat)[:, None] * np.sin(psi) / np.sqrt(var_s)[:, None]
-        lp = logl + np.log(np.maximum(_phi(z), 1e-300))
-        lm = logl + np.log(np.maximum(_phi(-z), 1e-300))
-        m = np.maximum(lp.max(axis=1), lm.max(axis=1))[:, None]
-        wp, wm = np.exp(lp - m), np.exp(lm - m)
-        num = (wp * wrap_pi(psi - psi_hat) ** 2).sum(axis=1) + (
-            wm * wrap_pi(-psi - psi_hat) ** 2
-        ).sum(axis=1)
-        return np.asarray(num / (wp.sum(axis=1) + wm.sum(axis=1)))
-    wts = np.exp(logl - logl.max(axis=1, keepdims=True))
-    return np.asarray((wts * (psi - np.abs(psi_hat)) ** 2).sum(axis=1) / wts.sum(axis=1))
+# -- the solver -----------------------------------------------------------------------------
+
+
+def _model(theta: Array, up_xy: Array, lat: Array, g: Array, scale: Array | float = 0.0) -> Array:
+    """Earth rate of every dwell (R, n) at headings g (R,)."""
+    a, b, c = _coefficients(theta, up_xy, lat, scale)
+    return np.asarray(a * np.cos(g)[:, None] + b * np.sin(g)[:, None] + c)
+
+
+def _shifted(theta: Array, up_xy: Array, lat: Array, g: Array, v: Array, h: float) -> Array:
+    return _model(theta, up_xy + h * v, lat, g)
+
+
+def _source_columns(
+    b: BatchInput, base: BaseNormal, g: Array, errors: ErrorModel
+) -> dict[str, list[Array]]:
+    """Each error source other than the gyro's own noise as columns in the space of the dwell
+    means (R, n): the change of the model per 1σ of the source, at heading g. Their outer
+    products join the covariance of the dwell means, so the heading's posterior carries them."""
+    th, up, lat = b.theta, base.up_xy, b.latitude
+    r, n = th.shape
+
+    def diff(f: Callable[[float], Array], h: float) -> Array:
+        return (f(h) - f(-h)) / (2 * h)
+
+    dtheta = diff(lambda h: _model(th + h, up, lat, g), _H_ANGLE)  # each h_i moves with θ_i only
+    vals, vecs = np.linalg.eigh(base.covariance)
+    cols: dict[str, list[Array]] = {
+        "scale_factor": [errors.scale_factor_sigma * _model(th, up, lat, g)],
+        "latitude": [errors.latitude_sigma * diff(lambda h: _model(th, up, lat + h, g), _H_ANGLE)],
+        # the encoder zero turns the whole fixed body (inclinometer included): 1:1 in γ
+        "indexing": [errors.zero_sigma * diff(lambda h: _model(th, up, lat, g + h), _H_ANGLE)]
+        + [errors.index_sigma * dtheta * (np.arange(n) == i) for i in range(n)],
+        "tilt": [
+            errors.tilt_scale_sigma * diff(lambda h: _model(th, up * (1 + h), lat, g), _H_SCALE),
+            errors.tilt_misalignment_sigma
+            * diff(lambda h: _model(th, rotate_xy(up, np.full(r, h)), lat, g), _H_ANGLE),
+        ],
+    }
+    for k in range(2):  # principal axes of the base normal's covariance
+        v = vecs[:, :, k] * np.sqrt(np.maximum(vals[:, k], 0.0))[:, None]
+        cols["tilt"].append(diff(partial(_shifted, th, up, lat, g, v), 1e-3))
+    return cols
 
 
 def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
-    """Vectorised solve of R fixes sharing one layout (used by solve and the benchmark).
+    """Vectorised solve of R fixes of n dwells (used by solve and the benchmarks).
 
-    Rows that cannot be solved have valid = False and a reason; solve() raises for them.
+    ``scheme`` only names the fix: every scheme uses the same estimator. Rows that cannot be
+    solved have valid = False and a reason; solve() raises for them.
     """
-    kind = "cos" if scheme in ("two_position", "symmetric_two_position") else "ls"
-    r = b.theta.shape[0]
+    del scheme
+    r, n = b.theta.shape
+    lat = b.latitude
     tmid = 0.5 * (b.t_start + b.t_end)
     noise_var = _noise_variance(b, errors)
-    w = 1.0 / np.maximum(noise_var, 1e-40)
+    cb = _bias_cov(b, errors)
+    sigma_gyro: Array = cb + noise_var[:, :, None] * np.eye(n)
+    tilt_var = errors.tilt_sigma**2
+    base = estimate_base_normal(
+        b.theta,
+        b.roll,
+        b.pitch,
+        b.roll_var + tilt_var,
+        b.pitch_var + tilt_var,
+        errors.tilt_bias_sigma,
+    )
+    a, bb, c = _coefficients(b.theta, base.up_xy, lat)
+    x_bias = _nuisance(tmid, np.zeros(r, dtype=bool))[:, :, :1]
+    x_drift = _nuisance(tmid, np.ones(r, dtype=bool))
+
+    # pass 1: gyro noise only; pass 2: every source in the covariance, at the pass-1 heading
+    gyro_inv = np.asarray(np.linalg.inv(sigma_gyro), dtype=float)
+    gamma = _minima(_quadratic_form(b.rate, a, bb, c, _projector(gyro_inv, x_bias)))[0]
+    cols = _source_columns(b, base, gamma, errors)
+    parts: dict[str, Array] = {"noise": noise_var[:, :, None] * np.eye(n), "drift": cb}
+    for key, vs in cols.items():
+        parts[key] = np.einsum("kri,krj->rij", np.array(vs), np.array(vs))
+    sigma: Array = np.sum(list(parts.values()), axis=0)
+    sigma_inv = np.asarray(np.linalg.inv(sigma), dtype=float)
+    p0 = _projector(sigma_inv, x_bias)
+    drift = np.zeros(r, dtype=bool)
+    p = p0
+    if n >= 4:  # γ, bias and drift leave at least one degree of freedom
+        p1 = _projector(sigma_inv, x_drift)
+        drift = _fisher(a, bb, p0, gamma) <= DRIFT_INFLATION_LIMIT * _fisher(a, bb, p1, gamma)
+        p = np.where(drift[:, None, None], p1, p0)
+    q = _quadratic_form(b.rate, a, bb, c, p)
+    gamma, second, gap = _minima(q)
+
+    ambiguous = _axis_only(b.theta)
+    ref = b.theta[:, 0]
+    # ambiguous by design: the branch with γ − θ_ref in [0, π] (as arccos would give)
+    flip = (
+        ambiguous & np.isfinite(second) & (wrap_pi(gamma - ref) < 0) & (wrap_pi(second - ref) >= 0)
+    )
+    gamma, second = np.where(flip, second, gamma), np.where(flip, gamma, second)
+    alternative = np.where(
+        ambiguous, np.where(np.isfinite(second), second, 2 * ref - gamma), np.nan
+    )
+
+    # variance: linearised (Fisher) and exact (posterior on the grid)
+    fisher = _fisher(a, bb, p, gamma)
+    lin = 1.0 / np.maximum(fisher, 1e-300)
+    widths = np.minimum(math.pi, _LOCAL_HALF_WIDTH_SIGMAS * np.sqrt(lin))
+    d2_second = _rss_d2(q, np.where(np.isfinite(second), second, 0.0))
+    w2 = np.minimum(
+        math.pi, _LOCAL_HALF_WIDTH_SIGMAS * np.sqrt(2.0 / np.maximum(d2_second, 1e-300))
+    )
+    exact = _posterior_variance(
+        q, gamma, np.stack([gamma, second], axis=1), np.stack([widths, w2], axis=1), alternative
+    )
+    variance = np.maximum(exact, _MIN_VARIANCE)
+
+    # the budget: each source's share of the heading variance, along the directions in which
+    # the data see the heading (one-sided ±σ model differences, defined where ∂/∂γ vanishes)
+    step = np.sqrt(variance)
+    centre = _model(b.theta, base.up_xy, lat, gamma)
+    shares = dict.fromkeys(BUDGET_KEYS, np.zeros(r))
+    for sign in (1.0, -1.0):
+        pdy = np.einsum(
+            "rij,rj->ri", p, _model(b.theta, base.up_xy, lat, gamma + sign * step) - centre
+        )
+        side = {k: np.einsum("ri,rij,rj->r", pdy, parts[k], pdy) for k in BUDGET_KEYS}
+        norm = np.maximum(sum(side.values()), 1e-300)
+        shares = {k: shares[k] + side[k] / norm for k in BUDGET_KEYS}
+    total = np.maximum(sum(shares.values()), 1e-300)
+    budget = {k: variance * shares[k] / total for k in BUDGET_KEYS}
+
+    # bias and drift at the estimate
+    resid = b.rate - _model(b.theta, base.up_xy, lat, gamma)
+    coef = _gls(sigma_inv, x_drift, resid)
+    gyro_bias = np.where(drift, coef[:, 0], _gls(sigma_inv, x_bias, resid)[:, 0])
+    tscale = np.maximum(np.abs(tmid - tmid.mean(axis=1, keepdims=True)).max(axis=1), 1.0)
+    gyro_drift = np.where(drift, coef[:, 1] / tscale, 0.0)
+
+    # reliability
+    warnings: list[list[str]] = [[] for _ in range(r)]
+    ratio = variance / lin
+    nonlinear = (ratio > NONLINEAR_RATIO) | (ratio < 1.0 / NONLINEAR_RATIO)
+    two_solutions = ~ambiguous & (gap < -2.0 * math.log(SECOND_SOLUTION_LIKELIHOOD))
+    white_info = (EARTH_RATE * np.cos(lat)) ** 2 * (1.0 / noise_var).sum(axis=1)
+    poor = fisher * GEOMETRY_RATIO**2 < white_info
+    polar = np.abs(lat) > RELIABLE_LATITUDE
+    for i in np.flatnonzero(nonlinear):
+        warnings[i].append(
+            f"nonlinear: the exact posterior variance is {ratio[i]:.3g}x the linearised one "
+            "(the error is not Gaussian in the heading; variance from the posterior)"
+        )
+    for i in np.flatnonzero(two_solutions):
+        warnings[i].append(
+            f"second solution: {math.degrees(wrap_2pi(second[i])):.2f} deg fits only "
+            f"{gap[i]:.1f} worse in chi^2 (the positions barely tell the two apart)"
+        )
+    for i in np.flatnonzero(poor):
+        warnings[i].append(
+            "geometry: the positions see the heading with "
+            f"{100 * fisher[i] / white_info[i]:.2g} % of the best schedule's information"
+        )
+    for i in np.flatnonzero(polar):
+        warnings[i].append(
+            f"latitude: |{math.degrees(lat[i]):.2f}| deg > {math.degrees(RELIABLE_LATITUDE):g}"
+            " deg, near the pole the horizontal Earth rate vanishes"
+        )
+    reliable = ~(nonlinear | two_solutions | poor | polar)
+
+    # refusals
     reasons = [""] * r
-    if kind == "cos":
-        w_main = w * b.main
-        drift = _drift_allowed("cos", b, w, tmid)
-        ref = b.theta[:, int(np.argmax(b.main))]
-        sign = np.ones(r)
-        c, bias, dr = _cos_core(
-            b.rate, b.alpha, b.theta, tmid, w_main, b.latitude, drift, ref, sign
+    rss_min = _rss(q, gamma[:, None])[:, 0]
+    dof = np.maximum(n - 2 - drift.astype(int), 1)
+    limit = np.asarray(chi2.isf(MISFIT_P, dof), dtype=float)
+    for i in np.flatnonzero(rss_min > limit):
+        reasons[i] = (
+            f"the rates do not fit the Earth-rate model (chi^2 {rss_min[i]:.1f} > "
+            f"{limit[i]:.1f}: wrong latitude, scale factor, a disturbance?)"
         )
-        # sign from the quadrant dwells: residual against the prediction without the sin part
-        omh = EARTH_RATE * np.cos(b.latitude)[:, None] * np.cos(b.alpha)
-        delta = b.theta - ref[:, None]
-        tw = (tmid * w_main).sum(axis=1, keepdims=True) / w_main.sum(axis=1, keepdims=True)
-        pred = (
-            bias[:, None]
-            + dr[:, None] * (tmid - tw)
-            + omh * np.cos(delta) * c[:, None]
-            + EARTH_RATE * np.sin(b.latitude)[:, None] * np.sin(b.alpha)
-        )
-        has_q = bool(b.quadrant.any())
-        cb = _bias_cov(b, errors)
-        if has_q:
-            g = omh * np.sin(delta) * b.quadrant
-            wq = w * b.quadrant
-            s_hat = ((b.rate - pred) * g * wq).sum(axis=1) / np.maximum(
-                (g * g * wq).sum(axis=1), 1e-300
-            )
-            # variance of ŝ: quadrant noise, bias estimate, bias change (C_b)
-            hq = g * wq / np.maximum((g * g * wq).sum(axis=1, keepdims=True), 1e-300)
-            hb = w_main / w_main.sum(axis=1, keepdims=True)
-            v = hq - hb * hq.sum(axis=1, keepdims=True)
-            var_s = (v**2 * noise_var).sum(axis=1) + np.einsum("ri,rij,rj->r", v, cb, v)
-            sign = np.where(s_hat >= 0, 1.0, -1.0)
-            c, bias, dr = _cos_core(
-                b.rate, b.alpha, b.theta, tmid, w_main, b.latitude, drift, ref, sign
-            )
-        else:
-            s_hat = np.zeros(r)
-            var_s = np.ones(r)
-
-        def fun(u: Array, alpha: Array, theta: Array, lat: Array) -> Array:
-            rep = u.shape[0] // r
-            rr = np.tile(ref, rep)  # θ_ref fixed: a moved first dwell acts through sin δ
-            return _cos_core(
-                u,
-                alpha,
-                theta,
-                np.tile(tmid, (rep, 1)),
-                np.tile(w_main, (rep, 1)),
-                lat,
-                drift,
-                rr,
-                np.tile(sign, rep),
-            )[0]
-
-        jac = _jac(
-            fun,
-            {"u": b.rate, "alpha": b.alpha, "theta": b.theta, "lat": b.latitude},
-            [("u", _H_U), ("alpha", _H_ANGLE), ("theta", _H_ANGLE), ("lat", _H_ANGLE)],
-            angular=False,
-        )
-        psi = sign * np.arccos(np.clip(c, -1, 1))
-        gamma = ref + psi
-        earth = EARTH_RATE * (
-            np.cos(b.latitude)[:, None] * np.cos(b.alpha) * np.cos(gamma[:, None] - b.theta)
-            + np.sin(b.latitude)[:, None] * np.sin(b.alpha)
-        )
-        budget_c = _budget(jac, earth, noise_var, cb, b, errors)
-        var_c = np.maximum(sum(budget_c.values()), _MIN_VARIANCE)
-        sin2 = 1.0 - np.clip(c, -1, 1) ** 2
-        lin = var_c / np.maximum(sin2, 1e-300)
-        exact = np.maximum(_exact_arccos(c, var_c, s_hat, var_s, sign, has_q), _MIN_VARIANCE)
-        for i in np.flatnonzero(np.abs(c) > 1.0 + COS_EXCESS_SIGMAS * np.sqrt(var_c)):
-            reasons[i] = (
-                f"|cos γ| = {abs(c[i]):.4f} exceeds 1 by more than "
-                f"{COS_EXCESS_SIGMAS:g}σ: the rates do not fit the Earth-rate model "
-                "(wrong latitude, scale factor, disturbance?)"
-            )
-        reliable = (exact <= NONLINEAR_RATIO * lin) & (
-            np.sqrt(sin2) >= SIN_SIGMAS * np.sqrt(var_c)
-        )
-        # at the singular edge ψ² ≈ 2(1 − c): an error of ~σ_c in c costs ~2σ_c in ψ²
-        variance = np.where(reliable, lin, np.maximum(exact, 2.0 * np.sqrt(var_c)))
-        scale = variance / var_c
-        budget = {k: budget_c[k] * scale for k in BUDGET_KEYS}
-        ambiguous = np.full(r, not has_q)
-        alternative = np.where(ambiguous, wrap_2pi(ref - psi), np.nan)
-        lin_var = lin
-    else:
-        drift = _drift_allowed("ls", b, w, tmid)
-
-        def fun(u: Array, alpha: Array, theta: Array, lat: Array) -> Array:
-            rep = u.shape[0] // r
-            return _ls_core(
-                u, alpha, theta, np.tile(tmid, (rep, 1)), np.tile(w, (rep, 1)), lat, drift
-            )[0]
-
-        try:
-            gamma, bias, dr = _ls_core(b.rate, b.alpha, b.theta, tmid, w, b.latitude, drift)
-            jac = _jac(
-                fun,
-                {"u": b.rate, "alpha": b.alpha, "theta": b.theta, "lat": b.latitude},
-                [("u", _H_U), ("alpha", _H_ANGLE), ("theta", _H_ANGLE), ("lat", _H_ANGLE)],
-                angular=True,
-            )
-        except np.linalg.LinAlgError as exc:
-            raise EstimationError(
-                f"{scheme}: the positions do not determine the heading "
-                "(need 3 distinct angles not all on one axis)"
-            ) from exc
-        earth = EARTH_RATE * (
-            np.cos(b.latitude)[:, None] * np.cos(b.alpha) * np.cos(gamma[:, None] - b.theta)
-            + np.sin(b.latitude)[:, None] * np.sin(b.alpha)
-        )
-        cb = _bias_cov(b, errors)
-        budget = _budget(jac, earth, noise_var, cb, b, errors)
-        variance = np.maximum(sum(budget.values()), _MIN_VARIANCE)
-        budget["noise"] = budget["noise"] + (variance - sum(budget.values()))  # the floor
-        reliable = np.ones(r, dtype=bool)
-        ambiguous = np.zeros(r, dtype=bool)
-        alternative = np.full(r, np.nan)
-        lin_var = variance
-    valid = np.array([not x for x in reasons]) & np.isfinite(gamma) & np.isfinite(variance)
+    valid = np.array([not s for s in reasons]) & np.isfinite(gamma) & np.isfinite(variance)
     for i in np.flatnonzero(~valid):
         reasons[i] = reasons[i] or "non-finite result"
     return BatchResult(
         azimuth=wrap_2pi(gamma),
         variance=variance,
         budget=budget,
-        gyro_bias=bias,
-        gyro_drift=dr,
+        gyro_bias=gyro_bias,
+        gyro_drift=gyro_drift,
         ambiguous=ambiguous,
-        alternative=alternative,
+        alternative=np.where(ambiguous, wrap_2pi(alternative), np.nan),
         reliable=reliable,
-        linear_variance=lin_var,
+        linear_variance=lin,
         valid=valid,
         reason=reasons,
+        warnings=warnings,
         drift_estimated=drift,
+        base=base,
     )
 
 
-_ROLES_MAIN = ("main", "coarse", "fine", "")
+# -- one fix from dwells --------------------------------------------------------------------
 
 
 def _check_dwells(dwells: Sequence[Dwell], latitude: float) -> None:
@@ -468,10 +529,11 @@ def _check_dwells(dwells: Sequence[Dwell], latitude: float) -> None:
             d.roll,
             d.pitch,
             d.tilt_variance,
+            d.roll_variance,
         )
         if not all(math.isfinite(v) for v in vals):
             raise EstimationError(f"dwell {i} holds a non-finite value: {d}")
-        if d.mean_rate_variance < 0 or d.tilt_variance < 0:
+        if d.mean_rate_variance < 0 or d.tilt_variance < 0 or d.roll_variance < 0:
             raise EstimationError(f"dwell {i} has a negative variance")
         if not d.t_end > d.t_start or d.duration <= 0:
             raise EstimationError(
@@ -492,29 +554,9 @@ def _clusters(angles: Sequence[float]) -> list[float]:
     return out
 
 
-def _axis_masks(dwells: Sequence[Dwell]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """Main = dwells on the first dwell's axis (θ_ref or θ_ref + π), quadrant = the others;
-    explicit roles win."""
-    ref = dwells[0].angle
-    main, quad = [], []
-    for d in dwells:
-        on_axis = (
-            min(abs(wrap_pi(d.angle - ref)), abs(wrap_pi(d.angle - ref - math.pi)))
-            <= ANGLE_TOLERANCE
-        )
-        is_q = d.role == "quadrant" or (d.role in ("", "main") and not on_axis)
-        main.append(not is_q and on_axis)
-        quad.append(is_q)
-    return np.array(main), np.array(quad)
-
-
-def batch_input(dwells: Sequence[Dwell], latitude: float, scheme: str) -> BatchInput:
+def batch_input(dwells: Sequence[Dwell], latitude: float) -> BatchInput:
     """Arrays of one fix for solve_batch (checks the data)."""
     _check_dwells(dwells, latitude)
-    if scheme in ("two_position", "symmetric_two_position"):
-        main, quad = _axis_masks(dwells)
-    else:
-        main, quad = np.ones(len(dwells), dtype=bool), np.zeros(len(dwells), dtype=bool)
 
     def col(name: str) -> Array:
         return np.array([[float(getattr(d, name)) for d in dwells]])
@@ -522,29 +564,38 @@ def batch_input(dwells: Sequence[Dwell], latitude: float, scheme: str) -> BatchI
     return BatchInput(
         theta=col("angle"),
         rate=col("mean_rate"),
-        alpha=-col("pitch"),
         t_start=col("t_start"),
         t_end=col("t_start") + col("duration"),
         rate_var=col("mean_rate_variance"),
-        tilt_var=col("tilt_variance"),
+        roll=col("roll"),
+        pitch=col("pitch"),
+        roll_var=col("roll_variance"),
+        pitch_var=col("tilt_variance"),
         latitude=np.array([float(latitude)]),
-        main=main,
-        quadrant=quad,
     )
 
 
-def _check_geometry(scheme: str, dwells: Sequence[Dwell], b: BatchInput) -> None:
-    n_main = int(b.main.sum())
+def _on_axis(a: float, ref: float) -> bool:
+    return min(abs(wrap_pi(a - ref)), abs(wrap_pi(a - ref - math.pi))) <= ANGLE_TOLERANCE
+
+
+def _check_geometry(scheme: str, dwells: Sequence[Dwell]) -> None:
     angles = [d.angle for d in dwells]
-    if scheme == "two_position":
-        need = 2
-    elif scheme == "symmetric_two_position":
-        need = 3
-    else:
-        need = 0
-    if need:
-        main_angles = [a for a, m in zip(angles, b.main, strict=True) if m]
-        if n_main < need or len(_clusters(main_angles)) != 2:
+    cl = _clusters(angles)
+    if len(cl) < 2:
+        raise EstimationError(
+            f"{scheme}: all dwells at one angle "
+            f"({[round(math.degrees(a), 3) for a in angles]} deg): the heading is not observable"
+        )
+    if scheme in ("two_position", "symmetric_two_position"):
+        need = 2 if scheme == "two_position" else 3
+        ref = angles[0]
+        main = [
+            a
+            for a, d in zip(angles, dwells, strict=True)
+            if d.role != "quadrant" and _on_axis(a, ref)
+        ]
+        if len(main) < need or len(_clusters(main)) != 2:
             raise EstimationError(
                 f"{scheme} needs >= {need} dwells on one axis at two opposite "
                 f"angles, got angles (deg) "
@@ -552,7 +603,6 @@ def _check_geometry(scheme: str, dwells: Sequence[Dwell], b: BatchInput) -> None
             )
         return
     minimum = {"four_position": 4, "multi_position": 3, "adaptive": 3}[scheme]
-    cl = _clusters(angles)
     if len(dwells) < minimum or len(cl) < 3:
         raise EstimationError(
             f"{scheme} needs >= {minimum} dwells at >= 3 distinct angles, got "
@@ -561,33 +611,83 @@ def _check_geometry(scheme: str, dwells: Sequence[Dwell], b: BatchInput) -> None
 
 
 def solve(scheme: str, dwells: Sequence[Dwell], *, latitude: float, errors: ErrorModel) -> Fix:
-    """Heading from the dwells of a scheme.
+    """Heading from the dwells of a scheme (every dwell is used, whatever its role).
 
     Args:
-        scheme: one of SCHEMES.
-        dwells: the dwells in the order visited (roles optional: "quadrant" marks the sign
-            position of the two-position schemes; without roles, dwells off the first dwell's
-            axis are taken as quadrant dwells).
+        scheme: one of SCHEMES; it names the fix and sets the minimum geometry.
+        dwells: the dwells in the order visited.
         latitude: latitude used (rad).
         errors: the error model (1σ sources).
 
     Returns:
-        The Fix, with the variance budget of every source.
+        The Fix, with the variance budget of every source and its reliability.
 
     Raises:
-        EstimationError: unknown scheme, too few or badly placed positions, NaN/inf, a rate far
-            from the Earth-rate model (|cos γ| > 1 beyond noise), unusable latitude.
+        EstimationError: unknown scheme, too few or badly placed positions, NaN/inf, rates that
+            do not fit the Earth-rate model, unusable latitude.
     """
     if scheme not in SCHEMES:
         raise EstimationError(f"unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
     if not dwells:
         raise EstimationError(f"{scheme}: no dwells")
-    b = batch_input(dwells, latitude, scheme)
-    _check_geometry(scheme, dwells, b)
+    b = batch_input(dwells, latitude)
+    _check_geometry(scheme, dwells)
     res = solve_batch(scheme, b, errors)
     if not res.valid[0]:
         raise EstimationError(f"{scheme}: {res.reason[0]}")
     return fix_from_batch(res, 0, scheme, latitude, dwells)
+
+
+def solve_many(
+    scheme: str,
+    fixes: Sequence[Sequence[Dwell]],
+    *,
+    latitude: float | Sequence[float],
+    errors: ErrorModel,
+) -> list[Fix | EstimationError]:
+    """Many fixes as solve() would give them, through one solve_batch per dwell count.
+
+    Args:
+        scheme: one of SCHEMES, for every fix.
+        fixes: the dwells of each fix.
+        latitude: the latitude used (rad), one for all or one per fix.
+        errors: the error model.
+
+    Returns:
+        Per fix, its Fix or the EstimationError that solve() would raise.
+    """
+    if scheme not in SCHEMES:
+        raise EstimationError(f"unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
+    lats = [float(latitude)] * len(fixes) if isinstance(latitude, float | int) else list(latitude)
+    if len(lats) != len(fixes):
+        raise ValueError("one latitude per fix, or one for all")
+    out: list[Fix | EstimationError | None] = [None] * len(fixes)
+    groups: dict[int, list[tuple[int, BatchInput]]] = {}
+    for i, (dwells, lat) in enumerate(zip(fixes, lats, strict=True)):
+        try:
+            if not dwells:
+                raise EstimationError(f"{scheme}: no dwells")
+            row = batch_input(dwells, lat)
+            _check_geometry(scheme, dwells)
+        except EstimationError as exc:
+            out[i] = exc
+            continue
+        groups.setdefault(len(dwells), []).append((i, row))
+    for rows in groups.values():
+        stacked = BatchInput(
+            **{
+                name: np.concatenate([getattr(row, name) for _, row in rows], axis=0)
+                for name in BatchInput.__dataclass_fields__
+            }
+        )
+        res = solve_batch(scheme, stacked, errors)
+        for k, (i, _) in enumerate(rows):
+            out[i] = (
+                fix_from_batch(res, k, scheme, lats[i], fixes[i])
+                if res.valid[k]
+                else EstimationError(f"{scheme}: {res.reason[k]}")
+            )
+    return [x for x in out if x is not None]
 
 
 def fix_from_batch(
@@ -595,19 +695,13 @@ def fix_from_batch(
 ) -> Fix:
     """Row i of a BatchResult as a Fix."""
     budget = {k: float(res.budget[k][i]) for k in BUDGET_KEYS}
-    variance = float(sum(budget.values()))
-    reliable = bool(res.reliable[i])
-    warning = (
-        ""
-        if reliable
-        else (
-            "heading near the turntable axis of the two-position scheme (γ ≈ 0 or π): the arccos "
-            "is singular there; variance from its exact propagation, prefer a full-circle scheme"
-        )
-    )
+    cov = res.base.covariance[i]
+    # the bias as an offset of the up vector: y = sin r·cos p follows roll, x = −sin p pitch
+    bias = res.base.bias_xy[i]
+    roll0, pitch0 = float(res.base.roll[i]), float(res.base.pitch[i])
     return Fix(
         azimuth=float(res.azimuth[i]),
-        variance=variance,
+        variance=float(sum(budget.values())),
         budget=budget,
         gyro_bias=float(res.gyro_bias[i]),
         scheme=scheme,
@@ -616,26 +710,26 @@ def fix_from_batch(
         azimuth_alternative=float(res.alternative[i]),
         positions=tuple(float(d.angle) for d in dwells),
         measuring_time=float(sum(d.duration for d in dwells)),
-        reliable=reliable,
-        warning=warning,
+        reliable=bool(res.reliable[i]),
+        warning="; ".join(res.warnings[i]),
         gyro_drift=float(res.gyro_drift[i]),
         linear_variance=float(res.linear_variance[i]),
+        base_roll=float(res.base.roll[i]),
+        base_pitch=float(res.base.pitch[i]),
+        base_roll_variance=float(cov[1, 1]),
+        base_pitch_variance=float(cov[0, 0]),
+        inclinometer_bias_roll=float(bias[1]) / (math.cos(roll0) * math.cos(pitch0)),
+        inclinometer_bias_pitch=-float(bias[0]) / math.cos(pitch0),
     )
 
 
 def infer_scheme(dwells: Sequence[Dwell]) -> str:
-    """The estimator for an arbitrary set of dwells (e.g. found in a bag)."""
+    """The scheme name for an arbitrary set of dwells (e.g. found in a bag)."""
     roles = {d.role for d in dwells}
     if "coarse" in roles or "fine" in roles:
         return "adaptive"
     ref = dwells[0].angle
-    main_angles = [
-        d.angle
-        for d in dwells
-        if min(abs(wrap_pi(d.angle - ref)), abs(wrap_pi(d.angle - ref - math.pi)))
-        <= ANGLE_TOLERANCE
-        and d.role != "quadrant"
-    ]
+    main_angles = [d.angle for d in dwells if _on_axis(d.angle, ref) and d.role != "quadrant"]
     on_axis_only = len(main_angles) == len(dwells) or "quadrant" in roles
     if on_axis_only or len(_clusters([d.angle for d in dwells])) < 3:
         return "symmetric_two_position" if len(main_angles) >= 3 else "two_position"
@@ -646,9 +740,8 @@ def infer_scheme(dwells: Sequence[Dwell]) -> str:
 def solve_positions(
     dwells: Sequence[Dwell], *, latitude: float, errors: ErrorModel, scheme: str | None = None
 ) -> Fix:
-    """Heading from any set of dwells: picks the estimator (infer_scheme) unless ``scheme`` is
-    given. Dwells on one axis only give an (ambiguous) two-position fix; three or more distinct
-    angles give the least-squares full-circle fix."""
+    """Heading from any set of dwells: names the scheme (infer_scheme) unless ``scheme`` is
+    given. Dwells on one axis only give an ambiguous fix (the mirror is not seen)."""
     if not dwells:
         raise EstimationError("no dwells")
     return solve(scheme or infer_scheme(dwells), dwells, latitude=latitude, errors=errors)

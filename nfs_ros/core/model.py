@@ -1,5 +1,13 @@
-"""The measurement model of CONTRACT.md §1 and the bias-noise statistics shared by the
-simulator and the error model.
+"""The measurement model (exact on a tilted base) and the statistics of the drifting bias.
+
+The Earth rate sensed by the gyro at turntable angle θ, with the base attitude of
+core.geometry (heading γ0, base roll r0 and pitch p0), is exactly
+
+    ω(θ) = a(θ)·cos γ0 + b(θ)·sin γ0 + c(θ),
+    (a, b, c) = Ω·(cos φ·q_x, cos φ·q_y, sin φ·q_z),  q = geometry.axis_in_level(θ, r0, p0),
+
+because the Earth rate in the yawed level frame is Ω·(cos φ·cos γ0, cos φ·sin γ0, sin φ).
+A gyro axis tilted out of the turntable plane only adds a constant (it enters the bias).
 
 Bias instability is represented everywhere (simulation *and* covariance) by the same bank of
 first-order Gauss–Markov processes whose summed spectrum approximates flicker noise
@@ -14,6 +22,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nfs_ros.core.geometry import axis_in_level
 from nfs_ros.core.units import EARTH_RATE
 
 FloatOrArray = float | NDArray[np.float64]
@@ -26,6 +35,20 @@ FLICKER_PER_DECADE = 3
 FLICKER_ALLAN_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 
 
+def rate_coefficients(
+    theta: ArrayLike, latitude: ArrayLike, base_roll: ArrayLike, base_pitch: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(a, b, c) with sensed Earth rate a·cos γ0 + b·sin γ0 + c at θ (rad/s), exact in 3-D.
+
+    Args broadcast: θ (rad, CCW encoder angle), latitude φ, base roll r0 and pitch p0 (rad, the
+    platform's ZYX roll and pitch at θ = 0).
+    """
+    q = axis_in_level(np.asarray(theta), np.asarray(base_roll), np.asarray(base_pitch))
+    phi = np.asarray(latitude, dtype=float)
+    h = EARTH_RATE * np.cos(phi)
+    return h * q[..., 0], h * q[..., 1], EARTH_RATE * np.sin(phi) * q[..., 2]
+
+
 def sensed_earth_rate(
     gamma0: ArrayLike,
     theta: ArrayLike,
@@ -33,7 +56,8 @@ def sensed_earth_rate(
     alpha: ArrayLike,
     scale_error: ArrayLike = 0.0,
 ) -> FloatOrArray:
-    """Earth rate seen by the sensitive axis, CONTRACT.md §1.
+    """Earth rate seen by the sensitive axis: CONTRACT.md §1's small-tilt form (the axis
+    azimuth taken as γ0 − θ, α its elevation). The estimator uses rate_coefficients instead.
 
     Args:
         gamma0: azimuth of the axis at θ = 0, clockwise from true north (rad).

@@ -9,7 +9,8 @@ from nfs_ros.core.types import SCHEMES, Fix
 from nfs_ros.core.units import wrap_2pi
 from nfs_ros.errors import ConfigError
 
-#: Quadrant position dwell as a fraction of dwell_time: it only decides the sign.
+#: Quadrant position dwell as a fraction of dwell_time: it resolves the east/west mirror and,
+#: entering the fit with the other dwells, carries the heading near the main axis (γ ≈ θ, θ + π).
 QUADRANT_FRACTION = 0.25
 #: Coarse positions of the adaptive scheme dwell this fraction of dwell_time each (4 of them).
 ADAPTIVE_COARSE_FRACTION = 0.125

@@ -68,7 +68,6 @@ class DwellSegmenter:
         min_dwell: float = 1.0,
         max_pending: int = 200_000,
         arw_floor: float = 0.0,
-        bias_instability_floor: float = 0.0,
         stamp_gap: float = math.inf,
     ) -> None:
         """Start with no data.
@@ -79,8 +78,8 @@ class DwellSegmenter:
                 starts a new segment.
             min_dwell: s; segments with a shorter dwell are moves or pauses, not dwells.
             max_pending: samples allowed to wait for a covering joint state.
-            arw_floor: configured ARW (rad/√s), floor of each dwell's noise estimate.
-            bias_instability_floor: configured bias instability (rad/s), likewise.
+            arw_floor: configured ARW (rad/√s), floor of each dwell's noise estimate (the
+                drifting bias is the estimator's, counted once there).
             stamp_gap: s; a longer step between a stream's stamps is a gap. Samples stamped
                 before their stream's latest are dropped (nfs_ros/core/stamps.py, ``stamps``).
         """
@@ -91,7 +90,7 @@ class DwellSegmenter:
         self.tolerance = float(tolerance)
         self.min_dwell = float(min_dwell)
         self.max_pending = int(max_pending)
-        self._floors = (float(arw_floor), float(bias_instability_floor))
+        self._arw_floor = float(arw_floor)
         self._segments: deque[_Segment] = deque()  # not yet turned into dwells
         self._pending_rates: deque[tuple[float, float]] = deque()
         self._pending_tilt: deque[tuple[float, float, float]] = deque()
@@ -112,7 +111,6 @@ class DwellSegmenter:
             tolerance=math.radians(config.stationary_tolerance_deg),
             min_dwell=config.min_dwell,
             arw_floor=errors.arw,
-            bias_instability_floor=errors.bias_instability,
             stamp_gap=config.stream_timeout,
         )
 
@@ -238,7 +236,7 @@ class DwellSegmenter:
         accumulator = self._segments[-1].accumulator
         if accumulator.count < 2:
             return None
-        return accumulator.finish(*self._floors)
+        return accumulator.finish(self._arw_floor)
 
     @property
     def open_dwell_start(self) -> float | None:
@@ -330,7 +328,7 @@ class DwellSegmenter:
             if segment.t_end - segment.t_start >= self.settle_time + self.min_dwell:
                 self._skipped.append(f"{where}: {accumulator.count} gyro samples")
             return
-        dwell = accumulator.finish(*self._floors)
+        dwell = accumulator.finish(self._arw_floor)
         if dwell.duration < self.min_dwell:
             self._skipped.append(f"{where}: dwell {dwell.duration:.3f} s < {self.min_dwell} s")
             return

@@ -29,11 +29,12 @@ class Dwell:
         t_start: time of the first sample (s).
         t_end: time of the last sample (s).
         sample_count: number of gyro samples.
-        roll: mean platform roll (rad).
-        pitch: mean platform pitch (rad); the axis elevation is α = −pitch.
-        tilt_variance: variance of the mean elevation from the data (rad²).
+        roll: mean platform roll (rad, ZYX).
+        pitch: mean platform pitch (rad, ZYX); the axis elevation is α = −pitch.
+        tilt_variance: variance of the mean pitch from the data (rad²).
         rate_std: per-sample standard deviation of the rate (rad/s), NaN when unknown.
         role: why the position was visited ("main", "quadrant", "coarse", "fine", "" unknown).
+        roll_variance: variance of the mean roll from the data (rad²).
     """
 
     angle: float
@@ -48,6 +49,7 @@ class Dwell:
     tilt_variance: float = 0.0
     rate_std: float = math.nan
     role: str = ""
+    roll_variance: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -59,9 +61,15 @@ class ErrorModel:
         arw: angle random walk N, rad/√s (floor of the data's noise estimate).
         bias_instability: B, rad/s (flicker level; Allan floor ≈ 0.664·B).
         scale_factor_sigma: fraction.
-        tilt_sigma: per-position error of the measured axis elevation, rad.
+        tilt_sigma: per-position error of the inclinometer's mean roll and pitch, rad.
         index_sigma: per-position error of the encoder angle, rad.
         rate_random_walk: K, rad/s/√s (added field, default 0).
+        tilt_bias_sigma: constant inclinometer bias per axis, rad (prior of its estimate).
+        tilt_scale_sigma: inclinometer scale-factor error, fraction (scales the base tilt).
+        tilt_misalignment_sigma: inclinometer axes vs the gyro axis about the normal, rad.
+        zero_sigma: encoder zero (and the gyro axis in the turntable plane) vs the vehicle
+            axis, rad: a 1:1 heading error.
+        drift_rate_sigma: deterministic linear bias drift over a fix, rad/s² (1σ).
     """
 
     latitude_sigma: float
@@ -71,6 +79,11 @@ class ErrorModel:
     tilt_sigma: float
     index_sigma: float
     rate_random_walk: float = 0.0
+    tilt_bias_sigma: float = 0.0
+    tilt_scale_sigma: float = 0.0
+    tilt_misalignment_sigma: float = 0.0
+    zero_sigma: float = 0.0
+    drift_rate_sigma: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -81,6 +94,11 @@ class ErrorModel:
             "tilt_sigma",
             "index_sigma",
             "rate_random_walk",
+            "tilt_bias_sigma",
+            "tilt_scale_sigma",
+            "tilt_misalignment_sigma",
+            "zero_sigma",
+            "drift_rate_sigma",
         ):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0.0:
@@ -96,8 +114,14 @@ class ErrorModel:
         tilt_sigma_deg: float,
         index_sigma_deg: float,
         rate_random_walk_deg_per_h_per_sqrt_h: float = 0.0,
+        *,
+        tilt_bias_sigma_deg: float = 0.0,
+        tilt_scale_factor_error_ppm: float = 0.0,
+        tilt_misalignment_deg: float = 0.0,
+        zero_sigma_deg: float = 0.0,
+        drift_rate_sigma_deg_per_h_per_h: float = 0.0,
     ) -> ErrorModel:
-        """Build from the datasheet-unit parameters of CONTRACT.md §4."""
+        """Build from the datasheet-unit parameters of CONTRACT.md §4 (and core/config.py)."""
         return cls(
             latitude_sigma=math.radians(latitude_sigma_deg),
             arw=deg_per_sqrt_h_to_rad_per_sqrt_s(arw_deg_per_sqrt_h),
@@ -108,6 +132,11 @@ class ErrorModel:
             rate_random_walk=deg_per_h_per_sqrt_h_to_rad_per_s_per_sqrt_s(
                 rate_random_walk_deg_per_h_per_sqrt_h
             ),
+            tilt_bias_sigma=math.radians(tilt_bias_sigma_deg),
+            tilt_scale_sigma=ppm_to_fraction(tilt_scale_factor_error_ppm),
+            tilt_misalignment_sigma=math.radians(tilt_misalignment_deg),
+            zero_sigma=math.radians(zero_sigma_deg),
+            drift_rate_sigma=deg_per_h_to_rad_per_s(drift_rate_sigma_deg_per_h_per_h) / 3600.0,
         )
 
 
@@ -126,8 +155,17 @@ class Fix:
         azimuth_alternative: the mirror solution when ambiguous, else NaN.
         positions: the turntable angles used (rad).
         measuring_time: summed dwell durations (s).
-        reliable: false when the linearised error model does not hold (see ``warning``).
-        warning: why the fix is not reliable, or "".
+        reliable: false when any reliability condition fails (estimators.py: the likelihood is
+            Gaussian in the heading, no second solution, the positions see the heading, the
+            latitude is not near a pole); ``warning`` says which.
+        warning: why the fix is not reliable ("; "-joined), or "".
+        gyro_drift: estimated linear bias drift (rad/s², 0 when not estimated).
+        linear_variance: first-order variance of the gyro-noise part (rad²); the reported one
+            comes from the exact posterior.
+        base_roll, base_pitch: ZYX roll and pitch of the base (the platform at θ = 0) from the
+            inclinometer over all positions (rad), with their variances (rad²).
+        inclinometer_bias_roll, inclinometer_bias_pitch: the inclinometer bias estimated with
+            them (rad).
     """
 
     azimuth: float
@@ -142,8 +180,20 @@ class Fix:
     measuring_time: float
     reliable: bool
     warning: str
-    gyro_drift: float = 0.0  # rad/s², estimated linear drift (0 when not estimated)
-    linear_variance: float = field(default=math.nan)  # first-order variance before exact step
+    gyro_drift: float = 0.0
+    linear_variance: float = field(default=math.nan)
+    base_roll: float = 0.0
+    base_pitch: float = 0.0
+    base_roll_variance: float = 0.0
+    base_pitch_variance: float = 0.0
+    inclinometer_bias_roll: float = 0.0
+    inclinometer_bias_pitch: float = 0.0
+
+    @property
+    def base_tilt(self) -> float:
+        """Angle between the base normal and the vertical (rad)."""
+        c = math.cos(self.base_roll) * math.cos(self.base_pitch)
+        return math.acos(max(-1.0, min(1.0, c)))
 
 
 def vehicle_azimuths(fix: Fix, boresight_offset: float) -> tuple[float, float]:

@@ -412,7 +412,8 @@ class FixRun:
             encoder[:, -1], t_abs[window], rate[rows, window], roll=tilt_roll, pitch=tilt_pitch,
             role=role,
         )
-        dwells = [acc.finish(*self.floors) for acc in accumulators]
+        # the ARW floor only: the drifting bias is the estimator's (counted once there)
+        dwells = [acc.finish(self.floors[0]) for acc in accumulators]
         self.theta = theta[:, -1].copy()
         self.index_error = index_error
         return dwells

@@ -60,7 +60,7 @@ def test_from_arrays_is_the_streaming_accumulator(n: int) -> None:
             ref.add(float(t[r, i]), float(rate[r, i]))
         for j in range(17):
             ref.add_tilt(float(roll[r, j]), float(pitch[r, j]))
-        got, want = acc.finish(1e-7, 1e-8), ref.finish(1e-7, 1e-8)
+        got, want = acc.finish(1e-7), ref.finish(1e-7)
         for name, value in vars(want).items():
             other = getattr(got, name)
             if isinstance(value, float):

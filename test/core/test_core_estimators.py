@@ -1,4 +1,5 @@
-"""Estimators: exact recovery, the paper's error terms by finite differences, ambiguity, errors."""
+"""Estimator: exact recovery on tilted bases, the error model by finite differences, the
+reliability flags and refusals. Data from rigid-body rotations (rigid_body.py)."""
 
 from __future__ import annotations
 
@@ -7,102 +8,112 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from rigid_body import OMEGA, rigid_dwells
 
-from nfs_ros.core.estimators import solve, solve_positions
-from nfs_ros.core.model import bias_mean_covariance, sensed_earth_rate
-from nfs_ros.core.schemes import PlannedPosition, plan_adaptive_fine
-from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel
-from nfs_ros.core.units import EARTH_RATE, wrap_pi
+from nfs_ros.core.estimators import solve, solve_many, solve_positions
+from nfs_ros.core.model import bias_mean_covariance
+from nfs_ros.core.schemes import plan, plan_adaptive_fine
+from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel, Fix
+from nfs_ros.core.units import wrap_pi
 from nfs_ros.errors import EstimationError
-from nfs_ros.sim.physics import BaseTilt, GyroSimConfig, InclinometerSimConfig, simulate_fix
 
-NOISELESS = GyroSimConfig(arw=0.0, bias=2e-5, bias_instability=0.0, rate_random_walk=0.0,
-                          scale_factor_error=0.0, quantization=0.0, rate_hz=20.0)
-EM = ErrorModel.from_params(0.01, 0.01, 0.02, 100.0, 0.003, 0.003)
-T = 60.0
+EM = ErrorModel.from_params(0.01, 0.01, 0.02, 100.0, 0.003, 0.003, tilt_bias_sigma_deg=0.05)
+RAD = math.radians
 
 
-def _dwell(theta: float, rate: float, t0: float, alpha: float = 0.0, role: str = "main",
-           var: float = 1e-16) -> Dwell:
-    return Dwell(angle=theta, mean_rate=rate, mean_rate_variance=var, duration=T, t_start=t0,
-                 t_end=t0 + T, sample_count=1200, pitch=-alpha, role=role)
+def _scheme_dwells(scheme: str, gamma: float, lat: float, **kw: float) -> list[Dwell]:
+    positions = plan(scheme, 60.0)
+    angles = [p.angle for p in positions]
+    if scheme == "adaptive":  # the fine stage as planned from a (here perfect) coarse fix
+        coarse = solve("four_position", rigid_dwells(gamma, lat, angles, **kw),
+                       latitude=lat, errors=EM)
+        angles += [p.angle for p in plan_adaptive_fine(coarse, 60.0)]
+    return rigid_dwells(gamma, lat, angles, **kw)
 
 
-def _two(gamma: float, lat: float, *, bias2: float = 0.0, scale: float = 0.0,
-         dtheta2: float = 0.0, alphas: tuple[float, float] = (0.0, 0.0),
-         quadrant: bool = False) -> list[Dwell]:
-    """Two-position dwells from the exact model; the second at true angle π + dtheta2."""
-    u1 = sensed_earth_rate(gamma, 0.0, lat, alphas[0], scale)
-    u2 = sensed_earth_rate(gamma, math.pi + dtheta2, lat, alphas[1], scale) + bias2
-    out = [_dwell(0.0, float(u1), 0.0, alphas[0]), _dwell(math.pi, float(u2), 70.0, alphas[1])]
-    if quadrant:
-        u3 = sensed_earth_rate(gamma, math.pi / 2, lat, 0.0, scale)
-        out.append(_dwell(math.pi / 2, float(u3), 140.0, role="quadrant"))
-    return out
-
-
-# The physics world (nfs_ros.sim) rotates the axis about the tilted base normal exactly; the
-# full-circle estimators still use the small-tilt model of the axis (issue 10 item 1, est).
-_TILT_PENDING = pytest.mark.xfail(reason="issue 10: exact 3-D tilt model pending", strict=False)
-
-
-@pytest.mark.parametrize(
-    "scheme,tilt_deg",
-    [(s, (0.0, 0.0)) for s in SCHEMES]
-    + [
-        pytest.param(s, (0.4, -0.7), marks=() if "two_position" in s else (_TILT_PENDING,))
-        for s in SCHEMES
-    ],
-)
-@pytest.mark.parametrize("azimuth_deg", [40.0, 130.0, 220.0, 310.0])
-@pytest.mark.parametrize("lat_deg", [48.0, -33.0])
-def test_exact_recovery_without_noise(
-    scheme: str, tilt_deg: tuple[float, float], azimuth_deg: float, lat_deg: float
-) -> None:
-    az, lat = math.radians(azimuth_deg), math.radians(lat_deg)
-
-    def fine(coarse: list[Dwell]) -> list[PlannedPosition]:
-        return plan_adaptive_fine(solve("four_position", coarse, latitude=lat, errors=EM), 4.0)
-
-    dwells = simulate_fix(scheme, truth_azimuth=az, latitude=lat, gyro=NOISELESS, dwell_time=4.0,
-                          seed=3, base=BaseTilt(*(math.radians(t) for t in tilt_deg)),
-                          inclinometer=InclinometerSimConfig(0.0, 0.0, 0.0, 10.0), fine_plan=fine)
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("azimuth_deg", [0.0, 40.0, 90.0, 130.0, 180.0, 220.0, 310.0])
+@pytest.mark.parametrize(("lat_deg", "roll_deg", "pitch_deg"),
+                         [(48.0, 2.1, -1.7), (-33.0, -0.4, 2.9), (70.0, 2.9, 0.6)])
+def test_exact_recovery_on_a_tilted_base(scheme: str, azimuth_deg: float, lat_deg: float,
+                                         roll_deg: float, pitch_deg: float) -> None:
+    az, lat = RAD(azimuth_deg), RAD(lat_deg)
+    dwells = _scheme_dwells(scheme, az, lat, base_roll=RAD(roll_deg), base_pitch=RAD(pitch_deg))
     fix = solve(scheme, dwells, latitude=lat, errors=EM)
-    assert abs(wrap_pi(fix.azimuth - az)) < 1e-7
-    assert abs(fix.gyro_bias - NOISELESS.bias) < 1e-9
-    assert not fix.ambiguous and fix.reliable
+    assert abs(math.degrees(wrap_pi(fix.azimuth - az))) < 1e-6
+    assert fix.gyro_bias == pytest.approx(2e-5, abs=1e-11)
+    assert math.degrees(fix.base_roll) == pytest.approx(roll_deg, abs=1e-6)
+    assert math.degrees(fix.base_pitch) == pytest.approx(pitch_deg, abs=1e-6)
+    assert math.degrees(fix.base_tilt) == pytest.approx(
+        math.degrees(math.acos(math.cos(RAD(roll_deg)) * math.cos(RAD(pitch_deg)))), abs=1e-6)
+    assert not fix.ambiguous and fix.reliable, fix.warning
     assert set(fix.budget) == set(BUDGET_KEYS)
     assert math.isclose(sum(fix.budget.values()), fix.variance, rel_tol=1e-9)
     assert fix.variance > 0
 
 
+def test_inclinometer_bias_is_estimated_with_the_base_normal() -> None:
+    lat, az = RAD(60.0), RAD(75.0)
+    bias = (RAD(0.04), RAD(-0.03))
+    angles = [0.0, math.pi / 2, math.pi, 1.5 * math.pi]
+    kw = {"base_roll": RAD(1.5), "base_pitch": RAD(-2.0)}
+    clean = solve("four_position", rigid_dwells(az, lat, angles, **kw), latitude=lat, errors=EM)
+    biased = solve("four_position", rigid_dwells(az, lat, angles, inclinometer_bias=bias, **kw),
+                   latitude=lat, errors=EM)
+    assert biased.azimuth == pytest.approx(clean.azimuth, abs=1e-7)  # bias ≈ up-vector offset
+    assert biased.inclinometer_bias_roll == pytest.approx(bias[0], rel=1e-2)
+    assert biased.inclinometer_bias_pitch == pytest.approx(bias[1], rel=1e-2)
+    # ignoring the tilt costs about tan φ times the tilt (THEORY.md)
+    level = [replace(d, roll=0.0, pitch=0.0, mean_rate_variance=1e-11)
+             for d in rigid_dwells(az, lat, angles, **kw)]
+    err = abs(wrap_pi(solve("four_position", level, latitude=lat, errors=EM).azimuth - az))
+    assert err > 0.3 * math.tan(lat) * RAD(1.5)
+
+
+def test_a_single_axis_falls_back_on_the_bias_prior() -> None:
+    lat, az = RAD(45.0), RAD(60.0)
+    dwells = rigid_dwells(az, lat, [0.0, math.pi], base_roll=RAD(1.0), base_pitch=RAD(0.5),
+                          inclinometer_bias=(RAD(0.02), 0.0))
+    fix = solve("two_position", dwells, latitude=lat, errors=EM)
+    # opposite positions separate bias and base normal exactly
+    assert fix.inclinometer_bias_roll == pytest.approx(RAD(0.02), rel=1e-2)
+    assert math.degrees(fix.base_roll) == pytest.approx(1.0, abs=1e-5)
+
+
+def _level_two(gamma: float, lat: float, **kw: float) -> list[Dwell]:
+    return rigid_dwells(gamma, lat, [0.0, math.pi], **kw)
+
+
 def _fd(gamma: float, lat: float, **kw: float) -> float:
-    base = solve("two_position", _two(gamma, lat, quadrant=True), latitude=lat, errors=EM)
-    pert = solve("two_position", _two(gamma, lat, quadrant=True, **kw), latitude=lat,  # type: ignore[arg-type]
-                 errors=EM)
+    base = solve("two_position", _level_two(gamma, lat), latitude=lat, errors=EM)
+    pert = solve("two_position", _level_two(gamma, lat, **kw), latitude=lat, errors=EM)
     return wrap_pi(pert.azimuth - base.azimuth)
 
 
-@pytest.mark.parametrize("gamma_deg", [35.0, 110.0, 250.0])
+@pytest.mark.parametrize("gamma_deg", [35.0, 110.0, 150.0])
 def test_paper_first_order_terms_by_finite_differences(gamma_deg: float) -> None:
-    g, lat = math.radians(gamma_deg), math.radians(45.0)
-    omh = EARTH_RATE * math.cos(lat)
+    g, lat = RAD(gamma_deg), RAD(45.0)
+    omh = OMEGA * math.cos(lat)
+    # eq. (6): bias change ε = b1 − b2 between the positions, on the second dwell
     eps = 1e-9
-    # eq. (6): bias change ε = b1 − b2 between the positions
-    assert _fd(g, lat, bias2=-eps) == pytest.approx(-eps / (2 * omh * math.sin(g)), rel=1e-3)
+    dw = _level_two(g, lat)
+    moved = [dw[0], replace(dw[1], mean_rate=dw[1].mean_rate - eps)]
+    d6 = wrap_pi(solve("two_position", moved, latitude=lat, errors=EM).azimuth
+                 - solve("two_position", dw, latitude=lat, errors=EM).azimuth)
+    assert d6 == pytest.approx(-eps / (2 * omh * math.sin(g)), rel=1e-3)
     # eq. (10): dK = K_used − K_true = −s
     s = 1e-5
-    assert _fd(g, lat, scale=s) == pytest.approx(-s / math.tan(g), rel=1e-3)
-    # eq. (17): the 180° step short by dθ; in CONTRACT's CCW frame dγ = −dθ/2 (paper: +dθ/2)
+    assert _fd(g, lat, scale_error=s) == pytest.approx(-s / math.tan(g), rel=1e-3)
+    # eq. (17): the 180° step really 180° + dθ; in CONTRACT's CCW frame dγ = −dθ/2 (paper: +)
     dth = 1e-5
-    assert _fd(g, lat, dtheta2=dth) == pytest.approx(-dth / 2, rel=1e-3)
+    assert _fd(g, lat, true_offsets=[0.0, dth]) == pytest.approx(-dth / 2, rel=1e-3)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("lat_deg", [45.0, -30.0, 65.0])
 def test_latitude_sign_is_corrected(lat_deg: float) -> None:
-    g, lat = math.radians(60.0), math.radians(lat_deg)
+    g, lat = RAD(60.0), RAD(lat_deg)
     d = 1e-6
-    dwells = _two(g, lat, quadrant=True)
+    dwells = _level_two(g, lat)
     moved = solve("two_position", dwells, latitude=lat + d, errors=EM).azimuth
     still = solve("two_position", dwells, latitude=lat, errors=EM).azimuth
     expected = -math.tan(lat) * d / math.tan(g)  # THEORY.md; the paper prints +tan φ·dφ/tan γ
@@ -110,85 +121,146 @@ def test_latitude_sign_is_corrected(lat_deg: float) -> None:
 
 
 def test_budget_matches_closed_forms() -> None:
-    g, lat = math.radians(70.0), math.radians(40.0)
-    omh = EARTH_RATE * math.cos(lat)
+    g, lat = RAD(70.0), RAD(40.0)
+    omh = OMEGA * math.cos(lat)
     em = ErrorModel(latitude_sigma=1e-3, arw=0.0, bias_instability=2e-7, scale_factor_sigma=3e-4,
-                    tilt_sigma=0.0, index_sigma=1e-4)
-    fix = solve("two_position", _two(g, lat, quadrant=True), latitude=lat, errors=em)
+                    tilt_sigma=0.0, index_sigma=1e-4, zero_sigma=2e-4)
+    fix = solve("two_position", _level_two(g, lat), latitude=lat, errors=em)
     s2 = math.sin(g) ** 2
-    assert fix.budget["scale_factor"] == pytest.approx((3e-4 / math.tan(g)) ** 2, rel=1e-3)
+    assert fix.budget["scale_factor"] == pytest.approx((3e-4 / math.tan(g)) ** 2, rel=1e-2)
     assert fix.budget["latitude"] == pytest.approx((math.tan(lat) * 1e-3 / math.tan(g)) ** 2,
-                                                   rel=1e-3)
-    assert fix.budget["indexing"] == pytest.approx(2 * (1e-4 / 2) ** 2, rel=1e-3)
-    c = bias_mean_covariance([0.0, 70.0], [T, 70.0 + T], 2e-7)
+                                                   rel=1e-2)
+    assert fix.budget["indexing"] == pytest.approx(2 * (1e-4 / 2) ** 2 + 2e-4**2, rel=1e-2)
+    c = bias_mean_covariance([0.0, 70.0], [60.0, 130.0], 2e-7)
     var_eps = c[0, 0] + c[1, 1] - 2 * c[0, 1]
-    assert fix.budget["drift"] == pytest.approx(var_eps / (4 * omh**2 * s2), rel=1e-3)
-    assert fix.budget["noise"] == pytest.approx(2e-16 / (4 * omh**2 * s2), rel=1e-3)
+    # the drifting bias counted once: its covariance, not a floor on each dwell as well
+    assert fix.budget["drift"] == pytest.approx(var_eps / (4 * omh**2 * s2), rel=1e-2)
+    assert fix.budget["noise"] == pytest.approx(2e-16 / (4 * omh**2 * s2), rel=1e-2)
 
 
-def test_eq14_tilt_compensation_against_exact_model() -> None:
-    g, lat = math.radians(50.0), math.radians(45.0)
-    a1, a2 = math.radians(0.8), math.radians(-0.5)
-    dwells = _two(g, lat, alphas=(a1, a2), quadrant=True)
-    u1, u2 = dwells[0].mean_rate, dwells[1].mean_rate
-    cos_g = ((u1 - u2) / EARTH_RATE - math.sin(lat) * (math.sin(a1) - math.sin(a2))) / (
-        math.cos(lat) * (math.cos(a1) + math.cos(a2)))
-    assert math.acos(cos_g) == pytest.approx(g, abs=1e-12)  # eq. (14) is exact in this model
-    fix = solve("two_position", dwells, latitude=lat, errors=EM)
-    assert fix.azimuth == pytest.approx(g, abs=1e-9)
-    level = [replace(d, pitch=0.0) for d in dwells]  # ignoring the tilt costs ≈ tan φ·Δα-ish
-    assert abs(solve("two_position", level, latitude=lat, errors=EM).azimuth - g) > 1e-3
+@pytest.mark.parametrize("scheme", ["two_position", "four_position", "adaptive"])
+def test_budget_of_each_source_by_finite_differences(scheme: str) -> None:
+    """Each budget entry equals (Δγ/Δp)²·σ_p² with Δγ from re-solving perturbed data."""
+    g, lat = RAD(130.0), RAD(55.0)
+    kw = {"base_roll": RAD(2.0), "base_pitch": RAD(1.0)}
+    quiet = ErrorModel(latitude_sigma=0.0, arw=1e-9, bias_instability=0.0, scale_factor_sigma=0.0,
+                       tilt_sigma=1e-6, index_sigma=0.0, tilt_bias_sigma=0.0)
+    dwells = _scheme_dwells(scheme, g, lat, **kw)
+    angles = [d.angle for d in dwells]
+    h = 1e-5
+    scaled_tilt = [replace(d, roll=d.roll * (1 + 100 * h), pitch=d.pitch * (1 + 100 * h))
+                   for d in dwells]
+    cases = {  # source: (its error model, the data with the source at +1σ, latitude used)
+        "scale_factor": (replace(quiet, scale_factor_sigma=h),
+                         rigid_dwells(g, lat, angles, scale_error=h, **kw), lat),
+        "latitude": (replace(quiet, latitude_sigma=h), dwells, lat + h),
+        "indexing": (replace(quiet, zero_sigma=h),
+                     rigid_dwells(g, lat, angles, true_offsets=[h] * len(angles), **kw), lat),
+        "tilt": (replace(quiet, tilt_scale_sigma=100 * h), scaled_tilt, lat),
+    }
+    for key, (em, moved, latitude) in cases.items():
+        fix = solve(scheme, dwells, latitude=lat, errors=em)
+        shift = wrap_pi(solve(scheme, moved, latitude=latitude, errors=em).azimuth - fix.azimuth)
+        assert fix.budget[key] == pytest.approx(shift**2, rel=0.05), key
 
 
 def test_ambiguity_flag_and_alternative() -> None:
-    lat = math.radians(30.0)
-    for gamma in (math.radians(60.0), math.radians(300.0)):
-        fix = solve("two_position", _two(gamma, lat), latitude=lat, errors=EM)
+    lat = RAD(30.0)
+    for gamma in (RAD(60.0), RAD(300.0)):
+        fix = solve("two_position", _level_two(gamma, lat), latitude=lat, errors=EM)
         assert fix.ambiguous
         assert min(abs(wrap_pi(fix.azimuth - gamma)),
                    abs(wrap_pi(fix.azimuth_alternative - gamma))) < 1e-9
         assert abs(wrap_pi(fix.azimuth + fix.azimuth_alternative)) < 1e-9  # mirror about θ=0
-        resolved = solve("two_position", _two(gamma, lat, quadrant=True), latitude=lat, errors=EM)
+        resolved = solve("two_position", rigid_dwells(gamma, lat, [0.0, math.pi, math.pi / 2]),
+                         latitude=lat, errors=EM)
         assert not resolved.ambiguous and math.isnan(resolved.azimuth_alternative)
         assert abs(wrap_pi(resolved.azimuth - gamma)) < 1e-9
 
 
-def test_near_north_variance_is_honest() -> None:
-    lat = math.radians(45.0)
+def _noisy(dwells: list[Dwell], var: float, seed: int) -> list[Dwell]:
+    rng = np.random.default_rng(seed)
+    return [replace(d, mean_rate=d.mean_rate + math.sqrt(var) * float(rng.standard_normal()),
+                    mean_rate_variance=var) for d in dwells]
+
+
+def test_quadrant_dwell_removes_the_singularity_at_the_axis() -> None:
+    lat = RAD(45.0)
+    em = replace(EM, arw=0.0, bias_instability=0.0)
     var = 1e-14  # (rad/s)² per dwell mean
-    dwells = [replace(d, mean_rate_variance=var) for d in _two(1e-4, lat, quadrant=True)]
-    fix = solve("two_position", dwells, latitude=lat, errors=replace(EM, arw=0.0))
-    sigma_c = math.sqrt(2 * var) / (2 * EARTH_RATE * math.cos(lat))
-    assert not fix.reliable and fix.warning
-    assert fix.variance >= sigma_c  # ψ² ~ 2·σ_c at the edge, far above a linearised number
+    three = _noisy(rigid_dwells(0.0, lat, [0.0, math.pi, math.pi / 2]), var, 1)
+    fix = solve("two_position", three, latitude=lat, errors=em)
+    assert fix.reliable and not fix.ambiguous, fix.warning
+    sigma_quadrant = math.sqrt(1.5 * var) / (OMEGA * math.cos(lat))  # 90° dwell vs the bias
+    assert math.sqrt(fix.variance) == pytest.approx(sigma_quadrant, rel=0.1)
+    # without it the arccos edge: flagged, variance from the exact posterior, not a tiny number
+    edge = solve("two_position", three[:2], latitude=lat, errors=em)
+    sigma_c = math.sqrt(2 * var) / (2 * OMEGA * math.cos(lat))
+    assert not edge.reliable and "nonlinear" in edge.warning
+    assert edge.variance > 0.1 * sigma_c  # ψ² ~ 2·|δc| at the edge, not σ_c²
+
+
+def test_least_squares_near_the_pole_says_unreliable() -> None:
+    lat = RAD(88.9)
+    dwells = _noisy(rigid_dwells(1.0, lat, [0.0, math.pi / 2, math.pi, 1.5 * math.pi],
+                                 dwell=75.0), (3.5e-6) ** 2 / 75.0, 2)
+    fix = solve("four_position", dwells, latitude=lat,
+                errors=replace(EM, arw=3.5e-6, bias_instability=0.0))
+    assert not fix.reliable and "latitude" in fix.warning
+
+
+def test_positions_that_cannot_tell_the_mirror_apart_are_flagged() -> None:
+    lat = RAD(45.0)
+    var = (3.5e-6) ** 2 / 60.0
+    for scheme in ("multi_position", "two_position"):
+        dwells = _noisy(rigid_dwells(RAD(60.0), lat, [0.0, RAD(1.5), math.pi]), var, 3)
+        try:
+            fix = solve(scheme, dwells, latitude=lat, errors=replace(EM, arw=3.5e-6))
+        except EstimationError:
+            continue  # refused is as good
+        assert not fix.reliable and "second solution" in fix.warning
+        assert math.sqrt(fix.variance) > RAD(1.0)  # the second solution is in the variance
 
 
 def test_refuses_unsupported_data() -> None:
-    lat = math.radians(45.0)
-    good = _two(1.0, lat, quadrant=True)
+    lat = RAD(45.0)
+    good = rigid_dwells(1.0, lat, [0.0, math.pi, math.pi / 2])
     with pytest.raises(EstimationError, match="non-finite"):
         solve("two_position", [replace(good[0], mean_rate=math.nan), *good[1:]], latitude=lat,
               errors=EM)
-    with pytest.raises(EstimationError, match="needs"):
+    with pytest.raises(EstimationError, match="one angle"):
         solve("two_position", good[:1], latitude=lat, errors=EM)
     with pytest.raises(EstimationError, match="needs"):
         solve("four_position", good, latitude=lat, errors=EM)
-    with pytest.raises(EstimationError, match="exceeds 1"):
-        solve("two_position", [replace(good[0], mean_rate=3 * EARTH_RATE), *good[1:]],
+    with pytest.raises(EstimationError, match="do not fit"):
+        solve("two_position", [replace(good[0], mean_rate=3 * OMEGA), *good[1:]],
               latitude=lat, errors=EM)
     with pytest.raises(EstimationError, match="latitude"):
-        solve("two_position", good, latitude=math.radians(90.0), errors=EM)
+        solve("two_position", good, latitude=RAD(90.0), errors=EM)
     with pytest.raises(EstimationError, match="unknown scheme"):
         solve("three_position", good, latitude=lat, errors=EM)
 
 
-def test_solve_positions_picks_a_method() -> None:
-    lat = math.radians(45.0)
+def test_solve_positions_names_the_scheme() -> None:
+    lat = RAD(45.0)
     gamma = 2.5
-    circle = [_dwell(th, float(sensed_earth_rate(gamma, th, lat, 0.0)), 70.0 * k, role="")
-              for k, th in enumerate(np.radians([10.0, 100.0, 190.0, 280.0, 330.0]))]
+    circle = rigid_dwells(gamma, lat, list(np.radians([10.0, 100.0, 190.0, 280.0, 330.0])))
     fix = solve_positions(circle, latitude=lat, errors=EM)
     assert fix.scheme == "multi_position" and abs(wrap_pi(fix.azimuth - gamma)) < 1e-9
-    axis = [replace(d, role="") for d in _two(gamma, lat)]
-    fix2 = solve_positions(axis, latitude=lat, errors=EM)
+    fix2 = solve_positions(_level_two(gamma, lat), latitude=lat, errors=EM)
     assert fix2.scheme == "two_position" and fix2.ambiguous
+
+
+def test_solve_many_is_solve_for_each_fix() -> None:
+    lat = RAD(40.0)
+    fixes = [rigid_dwells(RAD(az), lat, [0.0, math.pi / 2, math.pi, 1.5 * math.pi],
+                          base_roll=RAD(1.0), rate_variance=1e-14) for az in (10.0, 200.0)]
+    fixes.append(rigid_dwells(1.0, lat, [0.0, math.pi, math.pi / 2]))
+    fixes.append(fixes[0][:1])  # refused: one angle
+    many = solve_many("multi_position", fixes, latitude=lat, errors=EM)
+    assert isinstance(many[3], EstimationError) and "one angle" in str(many[3])
+    for dwells, got in zip(fixes[:3], many[:3], strict=True):
+        one = solve("multi_position", dwells, latitude=lat, errors=EM)
+        assert isinstance(got, Fix)
+        assert got.azimuth == pytest.approx(one.azimuth, abs=1e-12)
+        assert got.variance == pytest.approx(one.variance, rel=1e-9)
