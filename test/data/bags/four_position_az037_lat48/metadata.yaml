@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 102901000000
+    nanoseconds: 98801000000
   files:
   - duration:
-      nanoseconds: 102901000000
-    message_count: 1880
+      nanoseconds: 98801000000
+    message_count: 1836
     path: four_position_az037_lat48.mcap
     starting_time:
       nanoseconds_since_epoch: 1765000000000500000
-  message_count: 1880
+  message_count: 1836
   relative_file_paths:
   - four_position_az037_lat48.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1765000000000500000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1030
+  - message_count: 989
     topic_metadata:
       name: /nfs/gyro/rate
       offered_qos_profiles:
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 570
+  - message_count: 549
     topic_metadata:
       name: /nfs/turntable/joint_states
       offered_qos_profiles:
@@ -65,7 +65,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 176
+  - message_count: 198
     topic_metadata:
       name: /nfs/inclinometer/tilt
       offered_qos_profiles:
@@ -88,7 +88,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 103
+  - message_count: 99
     topic_metadata:
       name: /nfs/fix
       offered_qos_profiles:

@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 96401000000
+    nanoseconds: 92301000000
   files:
   - duration:
-      nanoseconds: 96401000000
-    message_count: 1781
+      nanoseconds: 92301000000
+    message_count: 1750
     path: symmetric_two_position_az250_lat-33.mcap
     starting_time:
       nanoseconds_since_epoch: 1765000000000500000
-  message_count: 1781
+  message_count: 1750
   relative_file_paths:
   - symmetric_two_position_az250_lat-33.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1765000000000500000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 965
+  - message_count: 924
     topic_metadata:
       name: /nfs/gyro/rate
       offered_qos_profiles:
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 567
+  - message_count: 547
     topic_metadata:
       name: /nfs/turntable/joint_states
       offered_qos_profiles:
@@ -65,7 +65,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 151
+  - message_count: 185
     topic_metadata:
       name: /nfs/inclinometer/tilt
       offered_qos_profiles:
@@ -88,7 +88,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 97
+  - message_count: 93
     topic_metadata:
       name: /nfs/fix
       offered_qos_profiles:
