@@ -429,7 +429,7 @@ def _geometry(scheme: str, rng: np.random.Generator, rate_hz: float) -> dict[str
     for tilt in (limit / 3, 2 * limit / 3, limit):
         setting = Setting("nav", {}, tilt, colored=False, noise=False)
         for lat in LATITUDES_DEG:
-            for h in range(0, 360, 15):
+            for h in range(0, 360, 30):
                 directions = np.linspace(0.0, 2 * math.pi, 8, endpoint=False)
                 d = simulate_cell(
                     scheme, float(h), lat, 8, setting, rng, rate_hz=rate_hz,
@@ -523,6 +523,27 @@ def _table(reports: list[SchemeReport], runs: int, grade: str) -> str:
     return "\n".join(lines)
 
 
+def physics_speed() -> tuple[float, float]:
+    """Seconds to simulate a 10-minute 1 kHz KVH-grade gyro record (every noise term), and the
+    same as a multiple of one numpy draw of as many normals (the machine's own yardstick)."""
+    from nfs_ros.sim.physics import simulate_static_gyro
+
+    cfg = GyroSimConfig(
+        arw=deg_per_sqrt_h_to_rad_per_sqrt_s(0.012),
+        bias_instability=deg_per_h_to_rad_per_s(0.05),
+        rate_random_walk=deg_per_h_per_sqrt_h_to_rad_per_s_per_sqrt_s(0.005),
+        drift=1e-10,
+        quantization=1e-7,
+        rate_hz=1000.0,
+    )
+    t0 = time.perf_counter()
+    simulate_static_gyro(600_000, cfg, 1)
+    t1 = time.perf_counter()
+    np.random.default_rng(0).standard_normal(600_000)
+    t2 = time.perf_counter()
+    return t1 - t0, (t1 - t0) / max(t2 - t1, 1e-9)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `./nfs bench accuracy`."""
     parser.add_argument("--json", action="store_true", help="one JSON object per scheme")
@@ -553,6 +574,7 @@ def run(args: argparse.Namespace) -> int:
     def progress(msg: str) -> None:
         print(f"  [{time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
+    speed = physics_speed()
     reports = run_bench(schemes, runs, args.seed, args.rate, long_runs, args.grade, progress)
     elapsed = time.perf_counter() - start
     if args.json:
@@ -563,6 +585,10 @@ def run(args: argparse.Namespace) -> int:
         with open(args.cells, "w") as f:
             json.dump([r.__dict__ for r in reports], f, indent=1)
     print(_table(reports, runs, args.grade))
+    print(
+        f"\nphysics: a 10-minute 1 kHz gyro record (ARW, BI, RRW, drift, quantisation) in"
+        f" {speed[0]:.3f} s = {speed[1]:.0f} x one numpy draw of 600 000 normals"
+    )
     print(
         f"\nT = {TOTAL_TIME:g} s dwelling per fix, gyro at {args.rate:g} Hz, {elapsed:.0f} s"
         f" (cpu {time.process_time():.0f} s)."

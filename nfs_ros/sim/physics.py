@@ -375,9 +375,13 @@ class FixRun:
         tau = np.arange(n) * dt
         pos, vel = move_state(tau[None, :], distance[:, None], cfg.max_rate, cfg.acceleration)
         theta = self.theta[:, None] + pos
-        eps, eps_dot = rocking(tau[None, :] - arrive[:, None], cfg)
-        moved = (distance != 0.0)[:, None]
-        eps, eps_dot = eps * moved, eps_dot * moved
+        eps, eps_dot = np.zeros((self.runs, n)), np.zeros((self.runs, n))
+        if cfg.ringing_amplitude > 0.0:  # only where it rings: from arrival for 50 decay times
+            lo = int(np.searchsorted(tau, arrive.min()))
+            hi = int(np.searchsorted(tau, arrive.max() + 50.0 * cfg.ringing_decay)) + 1
+            e, ed = rocking(tau[None, lo:hi] - arrive[:, None], cfg)
+            moved = (distance != 0.0)[:, None]
+            eps[:, lo:hi], eps_dot[:, lo:hi] = e * moved, ed * moved
         true_rate = self.rig.sensed_rate(theta, vel, eps, eps_dot)
         t_abs = np.asarray((k0 + np.arange(n)) * dt, dtype=np.float64)
         for bump in self.disturbances:
@@ -404,9 +408,9 @@ class FixRun:
         tilt_roll = tilt_pitch = None
         if tilt_idx is not None:
             # the inclinometer samples inside each run's window (the same count for every run)
-            lo = np.searchsorted(tilt_idx, first)
-            count = int(np.min(np.searchsorted(tilt_idx, first + m) - lo))
-            pick = lo[:, None] + np.arange(count)
+            start = np.searchsorted(tilt_idx, first)
+            count = int(np.min(np.searchsorted(tilt_idx, first + m) - start))
+            pick = start[:, None] + np.arange(count)
             tilt_roll, tilt_pitch = roll[rows, pick], pitch[rows, pick]
         accumulators = DwellAccumulator.from_arrays(
             encoder[:, -1], t_abs[window], rate[rows, window], roll=tilt_roll, pitch=tilt_pitch,
