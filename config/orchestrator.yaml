@@ -18,8 +18,10 @@
     scheme: four_position
     # measuring time per main position, s (range 0.5 to 3600)
     dwell_time: 30.0
-    # wait after a move before samples count, s (range 0 to 600)
+    # wait after a move before samples count, s (the upper bound with settle_from_data) (range 0 to 600)
     settle_time: 2.0
+    # samples count once the gyro shows the platform settled (a test on the data)
+    settle_from_data: true
     # two-position schemes: add a short 90 deg position
     resolve_quadrant: true
     # stationary segments with a shorter dwell are ignored, s (range 0 to 600)

@@ -115,7 +115,18 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
     # -- the sequence
     ParamSpec("scheme", "four_position", f"default scheme: {', '.join(SCHEMES)}", choices=SCHEMES),
     ParamSpec("dwell_time", 30.0, "measuring time per main position, s", 0.5, 3600.0),
-    ParamSpec("settle_time", 2.0, "wait after a move before samples count, s", 0.0, 600.0),
+    ParamSpec(
+        "settle_time",
+        2.0,
+        "wait after a move before samples count, s (the upper bound with settle_from_data)",
+        0.0,
+        600.0,
+    ),
+    ParamSpec(
+        "settle_from_data",
+        True,
+        "samples count once the gyro shows the platform settled (a test on the data)",
+    ),
     ParamSpec("resolve_quadrant", True, "two-position schemes: add a short 90 deg position"),
     ParamSpec("multi_position.count", 6, "positions of multi_position", 3, 72),
     ParamSpec(
@@ -221,6 +232,7 @@ class OrchestratorConfig:
     scheme: str
     dwell_time: float
     settle_time: float
+    settle_from_data: bool
     resolve_quadrant: bool
     multi_position_count: int
     min_dwell: float

@@ -118,11 +118,15 @@ class FixSequence:
         cancelled: Callable[[], bool],
     ) -> VehicleFix:
         config, request = run.config, run.request
-        positions = plan(
+        positions = order_for_travel(
             request.scheme,
-            request.dwell_time,
-            resolve_quadrant=config.resolve_quadrant,
-            positions=config.multi_position_count,
+            plan(
+                request.scheme,
+                request.dwell_time,
+                resolve_quadrant=config.resolve_quadrant,
+                positions=config.multi_position_count,
+            ),
+            self.turntable.angle(),
         )
         fine_pending = request.scheme == "adaptive"
         # adaptive: the fine stage (two positions of dwell_time) is planned after the coarse one
@@ -141,7 +145,9 @@ class FixSequence:
             index += 1
             if index == len(positions) and fine_pending:
                 fine_pending = False
-                positions = positions + self._plan_fine_stage(run, index)
+                fine = order_for_travel("adaptive", self._plan_fine_stage(run, index),
+                                        positions[-1].angle)  # fmt: skip
+                positions = positions + fine
         self.status.report(
             Phase.SOLVING, progress=1.0, index=index, count=len(positions), scheme=request.scheme
         )
@@ -185,8 +191,16 @@ class FixSequence:
         with run.lock:  # the disturbance guard watches dwells only, never a move
             run.monitored_dwell_start = None
             run.monitor.reset()
-        reached = await self._rotate_to(position.angle, config.rotate_timeout)
+        here = self.turntable.angle()
         tolerance = max(math.radians(config.stationary_tolerance_deg), 1e-9)
+        if (
+            here is not None
+            and abs(math.remainder(here - position.angle, 2 * math.pi)) < tolerance
+        ):
+            reached = here  # already there (the first position, usually): no move, no settling
+            await self.streams.tick()
+        else:
+            reached = await self._rotate_to(position.angle, config.rotate_timeout)
         # Wait for the segmenter to see the stationary segment at the angle reached.
         report(Phase.SETTLING)
         while True:
@@ -321,6 +335,32 @@ class FixSequence:
             self.log.error(f"return home failed: {exc}")
             return f"return home failed: {exc}"
         return ""
+
+
+def order_for_travel(
+    scheme: str, positions: list[PlannedPosition], start: float | None
+) -> list[PlannedPosition]:
+    """The positions in an order with less turntable travel, where the scheme allows it.
+
+    two_position: the short quadrant stop between the two main ones (0-90-180: 180° of travel
+    instead of 270°); the estimator tells the quadrant from the mains by their axes, not their
+    order. The adaptive fine pair: the one nearer the table first. Every other scheme keeps its
+    order (the symmetric one cancels drift by its timing; the circles are already shortest).
+    """
+    here = 0.0 if start is None else start
+
+    def travel(angle: float) -> float:
+        return abs(math.remainder(angle - here, 2 * math.pi))
+
+    if scheme == "two_position" and len(positions) == 3 and positions[2].role == "quadrant":
+        return [positions[0], positions[2], positions[1]]
+    if (
+        scheme == "adaptive"
+        and len(positions) == 2
+        and travel(positions[1].angle) < travel(positions[0].angle)
+    ):
+        return [positions[1], positions[0]]
+    return positions
 
 
 def vehicle_fix(run: FixRun, fix: Fix, dwells: list[Dwell], duration: float) -> VehicleFix:

@@ -122,7 +122,8 @@ def test_a_four_position_fix_runs_without_ros() -> None:
     assert outcome.success, outcome.message
     assert published and outcome.vehicle is published[0]
     fix = published[0].fix
-    assert [round(math.degrees(a)) for a in rig.moves] == [0, 90, 180, 270, 0]  # then home
+    # no move to the first position (the table is there), then back home at the end
+    assert [round(math.degrees(a)) for a in rig.moves] == [90, 180, 270, 0]
     assert rig.theta == 0.0
     assert rig.phases[:4] == [Phase.ROTATING, Phase.SETTLING, Phase.MEASURING, Phase.ROTATING]
     assert rig.phases[-2:] == [Phase.SOLVING, Phase.DONE]
