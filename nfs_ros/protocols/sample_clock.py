@@ -21,7 +21,7 @@ error:
 - an outage longer than half the counter's cycle (64 frames for the KVH's 0..127) where the
   counter jumped: the number of lost frames is the counter's alias nearest to the elapsed host
   time (a counter that continues without a jump is no loss, however late the frames come);
-- a chunk that arrives before its stamp by more than ``reanchor_s``, or two windows in a row whose
+- a chunk that arrives before its stamp by more than ``reanchor_s``, or ten windows in a row whose
   earliest arrival is later than the stamps by more: the clock re-anchors (one phase step,
   counted); smaller errors are slewed;
 - a device without a counter (``counter_modulus`` 0): the index comes from the elapsed host time
@@ -50,7 +50,7 @@ class SampleClockConfig:
         max_drift_ppm: bound on the period's correction around the nominal (crystal tolerance).
         max_slew_ppm: bound on the phase correction per sample, in ppm of the period.
         reanchor_s: a phase error beyond this makes the clock re-anchor (step) instead of slew
-            (at once when the stamps run ahead of the arrivals, after two windows when behind).
+            (at once when the stamps run ahead of the arrivals, after ten windows when behind).
     """
 
     rate_hz: float
@@ -71,6 +71,8 @@ class SampleClockConfig:
 
 #: Stages: acquire the phase (one window), then the period (one window), then track.
 _PHASE, _PERIOD, _TRACKING = 0, 1, 2
+#: Windows in a row with every arrival late by more than reanchor_s before the clock steps ahead.
+_LATE_WINDOWS = 10
 #: The anchor chunk's stamp is put this much before its arrival (more than its latency can be).
 _ANCHOR_LEAD_NS = 5e6
 #: Loop gains per window (a critically damped second-order loop: double pole at 0.75).
@@ -216,10 +218,11 @@ class SampleClock:
         e, n = self._win_min, self._win_samples
         self.offset_ns = e
         bound = cfg.max_drift_ppm * 1e-6 * self._nominal
-        # arrivals late by more than reanchor_s for two windows in a row: the model fell behind
-        # (a transient load that delays every arrival of a window is not enough)
+        # arrivals late by more than reanchor_s for LATE_WINDOWS windows in a row: the model fell
+        # behind (a stall that delays every arrival of a few windows is not enough: the frames
+        # were late, the counter was right)
         self._late_windows = self._late_windows + 1 if e > cfg.reanchor_s * 1e9 else 0
-        if self._stage != _TRACKING or self._late_windows >= 2:
+        if self._stage != _TRACKING or self._late_windows >= _LATE_WINDOWS:
             # acquisition: the phase (the anchor chunk's own latency), then the period from the
             # phase error of one window; or, later, an error too big to slew
             if self._stage == _PERIOD:
