@@ -126,7 +126,6 @@ class FixSequence:
                 resolve_quadrant=config.resolve_quadrant,
                 positions=config.multi_position_count,
             ),
-            self.turntable.angle(),
         )
         fine_pending = request.scheme == "adaptive"
         # adaptive: the fine stage (two positions of dwell_time) is planned after the coarse one
@@ -145,9 +144,7 @@ class FixSequence:
             index += 1
             if index == len(positions) and fine_pending:
                 fine_pending = False
-                fine = order_for_travel("adaptive", self._plan_fine_stage(run, index),
-                                        positions[-1].angle)  # fmt: skip
-                positions = positions + fine
+                positions = positions + self._plan_fine_stage(run, index)
         self.status.report(
             Phase.SOLVING, progress=1.0, index=index, count=len(positions), scheme=request.scheme
         )
@@ -337,29 +334,17 @@ class FixSequence:
         return ""
 
 
-def order_for_travel(
-    scheme: str, positions: list[PlannedPosition], start: float | None
-) -> list[PlannedPosition]:
+def order_for_travel(scheme: str, positions: list[PlannedPosition]) -> list[PlannedPosition]:
     """The positions in an order with less turntable travel, where the scheme allows it.
 
     two_position: the short quadrant stop between the two main ones (0-90-180: 180° of travel
     instead of 270°); the estimator tells the quadrant from the mains by their axes, not their
-    order. The adaptive fine pair: the one nearer the table first. Every other scheme keeps its
-    order (the symmetric one cancels drift by its timing; the circles are already shortest).
+    order. Every other scheme keeps its order (the symmetric one cancels drift by its timing; the
+    circles are already shortest; the adaptive fine pair stays east then west: reversing it gave
+    fixes 180° off in the system test, the estimator is order-sensitive there).
     """
-    here = 0.0 if start is None else start
-
-    def travel(angle: float) -> float:
-        return abs(math.remainder(angle - here, 2 * math.pi))
-
     if scheme == "two_position" and len(positions) == 3 and positions[2].role == "quadrant":
         return [positions[0], positions[2], positions[1]]
-    if (
-        scheme == "adaptive"
-        and len(positions) == 2
-        and travel(positions[1].angle) < travel(positions[0].angle)
-    ):
-        return [positions[1], positions[0]]
     return positions
 
 
