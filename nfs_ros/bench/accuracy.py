@@ -29,23 +29,17 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from nfs_ros.core import estimators
 from nfs_ros.core.config import PARAM_SPECS, OrchestratorConfig
-from nfs_ros.core.estimators import (
-    BatchInput,
-    BatchResult,
-    batch_input,
-    fix_from_batch,
-    solve_batch,
-)
 from nfs_ros.core.schemes import plan, plan_adaptive_fine
 from nfs_ros.core.segmenter import DwellSegmenter
-from nfs_ros.core.types import SCHEMES, Dwell
+from nfs_ros.core.types import SCHEMES, Dwell, Fix
 from nfs_ros.core.units import (
     EARTH_RATE,
     deg_per_h_per_sqrt_h_to_rad_per_s_per_sqrt_s,
@@ -53,6 +47,7 @@ from nfs_ros.core.units import (
     deg_per_sqrt_h_to_rad_per_sqrt_s,
     wrap_pi,
 )
+from nfs_ros.errors import EstimationError
 from nfs_ros.sim.physics import BaseTilt, FixRun, GyroSimConfig, InclinometerSimConfig, Rig
 from nfs_ros.sim.stage import TurntableSimConfig
 
@@ -82,6 +77,7 @@ ALL_SOURCES: dict[str, float] = {
     "tilt.scale_factor_error_ppm": 2000.0,
     "turntable.zero_sigma_deg": 0.003,
     "gyro.drift_rate_sigma_deg_per_h_per_h": 0.02,
+    "tilt.misalignment_deg": 0.05,
 }
 INCLINOMETER_NOISE_DEG = 0.002  # per reading
 INCLINOMETER_HZ = 1.0
@@ -138,27 +134,13 @@ def _sigma(setting: Setting, name: str) -> float:
     return setting.sources.get(name, 0.0) if known(name) else 0.0
 
 
-def _stack(inputs: Sequence[BatchInput]) -> BatchInput:
-    """Rows of many one-fix BatchInputs as one (per-fix arrays concatenated, layout shared)."""
-    out: dict[str, Any] = {}
-    for f in fields(BatchInput):
-        values = [getattr(b, f.name) for b in inputs]
-        first = values[0]
-        if isinstance(first, np.ndarray) and first.dtype != bool and first.shape[:1] == (1,):
-            out[f.name] = np.concatenate(values, axis=0)
-        else:
-            out[f.name] = first
-    return BatchInput(**out)
-
-
 def solve_many(
     scheme: str, fixes: Sequence[Sequence[Dwell]], latitudes: Array, config: OrchestratorConfig
-) -> BatchResult:
-    """solve() for many fixes of one layout in one solve_batch call."""
-    inputs = [
-        batch_input(d, float(lat)) for d, lat in zip(fixes, latitudes, strict=True)
-    ]
-    return solve_batch(scheme, _stack(inputs), config.error_model())
+) -> list[Fix | EstimationError]:
+    """solve() of every fix (core.estimators.solve_many: one solve_batch per layout)."""
+    return estimators.solve_many(
+        scheme, fixes, latitude=[float(x) for x in latitudes], errors=config.error_model()
+    )
 
 
 def _floors(config: OrchestratorConfig) -> tuple[float, float]:
@@ -227,29 +209,36 @@ def simulate_cell(
         tilt_bias=(tilt_bias[0], tilt_bias[1]),
         tilt_scale=rng.standard_normal(r) * 1e-6 * _sigma(setting, "tilt.scale_factor_error_ppm"),
         tilt_repeatability=d2r(_sigma(setting, "tilt.sigma_deg")),
+        tilt_mount_yaw=rng.standard_normal(r) * d2r(_sigma(setting, "tilt.misalignment_deg")),
     )
     lat_used = phi + rng.standard_normal(r) * d2r(_sigma(setting, "latitude_sigma_deg"))
     d = dwell if dwell is not None else dwell_time_for(scheme)
     fixes = run.visit_plan(plan(scheme, d, positions=MULTI_POSITIONS), settle=SETTLE)
     if scheme == "adaptive":
         coarse = solve_many("four_position", fixes, lat_used, cfg)
+        # a refused coarse fix: the fine stage still runs (at 90/270) so the batch stays whole
         fine = [
-            plan_adaptive_fine(fix_from_batch(coarse, i, "four_position", lat_used[i], f), d)
-            for i, f in enumerate(fixes)
+            plan_adaptive_fine(c, d) if isinstance(c, Fix) else plan("two_position", d)[:2]
+            for c in coarse
         ]
         angles = np.array([[p.angle for p in f] for f in fine])
         more = run.visit(angles, [d, d], ["fine", "fine"], settle=SETTLE)
         fixes = [a + b for a, b in zip(fixes, more, strict=True)]
     res = solve_many(scheme, fixes, lat_used, cfg)
+    valid = np.array([isinstance(f, Fix) for f in res])
+    got = [f if isinstance(f, Fix) else None for f in res]
+    azimuth = np.array([f.azimuth if f else math.nan for f in got])
+    variance = np.array([f.variance if f else math.nan for f in got])
+    reliable = np.array([bool(f and f.reliable) for f in got])
     theta = np.array([[x.angle for x in f] for f in fixes]) + zero[:, None]
     dur = np.array([[x.duration for x in f] for f in fixes])
     omh = EARTH_RATE * math.cos(phi)
     arw = deg_per_sqrt_h_to_rad_per_sqrt_s(arw_d)
     return {
-        "err": np.asarray(wrap_pi(res.azimuth - gamma)),
-        "var": np.asarray(res.variance),
-        "valid": np.asarray(res.valid, dtype=float),
-        "reliable": np.asarray(res.reliable, dtype=float),
+        "err": np.asarray(wrap_pi(azimuth - gamma)),
+        "var": variance,
+        "valid": valid.astype(float),
+        "reliable": reliable.astype(float),
         "bound": _crb(gamma, theta, dur, omh, arw),
         "ref": np.full(r, arw / (omh * math.sqrt(dur.sum(axis=1).mean()))),
         "time": np.full(r, run.samples / rate_hz),

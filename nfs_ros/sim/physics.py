@@ -280,6 +280,7 @@ class FixRun:
         tilt_bias: tuple[ArrayLike, ArrayLike] = (0.0, 0.0),
         tilt_scale: ArrayLike = 0.0,
         tilt_repeatability: float = 0.0,
+        tilt_mount_yaw: ArrayLike = 0.0,
     ) -> None:
         """Create the runs at rest at encoder 0, t = 0.
 
@@ -301,6 +302,8 @@ class FixRun:
             tilt_bias: per-run inclinometer (roll, pitch) bias added to the config's, rad.
             tilt_scale: per-run inclinometer scale error added to the config's.
             tilt_repeatability: 1σ of a fresh inclinometer offset per stop and axis, rad.
+            tilt_mount_yaw: per-run rotation of the inclinometer's axes about the platform
+                normal against the sensitive axis, rad (added to the config's mount).
         """
         if record and runs != 1:
             raise ConfigError("FixRun: record needs runs == 1")
@@ -325,6 +328,7 @@ class FixRun:
                                 for b in tilt_bias)
         self._tilt_scale = _col(np.broadcast_to(np.asarray(tilt_scale, float), (runs,)))
         self._repeatability = tilt_repeatability
+        self._mount_yaw = _col(np.broadcast_to(np.asarray(tilt_mount_yaw, float), (runs,)))
         self.recording = Recording() if record else None
 
     @property
@@ -395,6 +399,7 @@ class FixRun:
         roll = pitch = np.zeros((self.runs, 0))
         if self.inclinometer is not None and tilt_idx is not None:
             up = self.rig.up_in_platform(theta[:, tilt_idx], eps[:, tilt_idx])
+            up = frames.rot_z(up, -self._mount_yaw)
             roll, pitch = self.inclinometer.read(up)
             offset = self._rng.standard_normal((2, self.runs, 1)) * self._repeatability
             roll, pitch = (

@@ -12,6 +12,7 @@ from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve
 from nfs_ros.core.schemes import plan
 from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.core.types import Fix
 from nfs_ros.sim.physics import BaseTilt, FixRun, GyroSimConfig, InclinometerSimConfig, Rig
 
 KVH = GyroSimConfig(arw=math.radians(0.012) / 60, bias_instability=math.radians(0.05) / 3600,
@@ -19,18 +20,18 @@ KVH = GyroSimConfig(arw=math.radians(0.012) / 60, bias_instability=math.radians(
 
 
 def test_solve_many_is_solve_fix_by_fix() -> None:
-    # one heading per batch, as in the bench's cells (solve_batch judges the drift column on
-    # its first row)
     cfg = OrchestratorConfig.from_mapping({})
-    run = FixRun(Rig(np.full(3, 2.0), 0.8, BaseTilt(np.zeros(3), np.array([0.0, 0.02, 0.04]))),
+    run = FixRun(Rig(np.array([0.3, 2.0, 4.0]), 0.8, BaseTilt(np.zeros(3), np.full(3, 0.02))),
                  KVH, 5, runs=3, inclinometer=InclinometerSimConfig(1e-5, 0.0, 0.0, 1.0))
     fixes = run.visit_plan(plan("four_position", 20.0))
     lat = np.array([0.8, 0.8001, 0.7999])
     res = accuracy.solve_many("four_position", fixes, lat, cfg)
     for i, dwells in enumerate(fixes):
         one = solve("four_position", dwells, latitude=float(lat[i]), errors=cfg.error_model())
-        assert res.azimuth[i] == pytest.approx(one.azimuth, abs=1e-12)
-        assert res.variance[i] == pytest.approx(one.variance, rel=1e-9)
+        many = res[i]
+        assert isinstance(many, Fix)
+        assert many.azimuth == pytest.approx(one.azimuth, abs=1e-12)
+        assert many.variance == pytest.approx(one.variance, rel=1e-9)
 
 
 def test_the_runs_dwells_are_what_the_segmenter_finds_in_its_streams() -> None:
