@@ -182,3 +182,28 @@ def test_spec_tables_match_what_the_nodes_declare(ros_context: Context) -> None:
                     )
         finally:
             node.destroy_node()
+
+
+def test_replay_reads_the_orchestrators_file_as_the_node_would(tmp_path: Path) -> None:
+    """An int boresight (coerced) in a /**/orchestrator file turns replay's heading by it; the
+    same values under a bare 'orchestrator:' key are ignored with a warning, as rcl ignores
+    them for /nfs/orchestrator."""
+    import json
+    import math
+
+    bag = ROOT / "test" / "data" / "bags" / "four_position_az037_lat48"
+
+    def replay(key: str | None) -> tuple[float, str]:
+        command = [sys.executable, "-m", "nfs_ros.cli.main", "replay", str(bag), "--json"]
+        if key is not None:
+            path = tmp_path / f"{len(key)}.yaml"
+            path.write_text(f"{key}:\n  ros__parameters:\n    boresight_offset_deg: 90\n")
+            command += ["--params", str(path)]
+        result = subprocess.run(command, capture_output=True, text=True, timeout=120, check=True)
+        return float(json.loads(result.stdout)["azimuth_deg"]), result.stderr
+
+    base, _ = replay(None)
+    turned, quiet = replay("/**/orchestrator")
+    assert math.isclose((turned - base) % 360.0, 90.0, abs_tol=1e-6) and "warning" not in quiet
+    same, warned = replay("orchestrator")
+    assert same == base and "write '/**/orchestrator'" in warned
