@@ -207,3 +207,22 @@ def test_replay_reads_the_orchestrators_file_as_the_node_would(tmp_path: Path) -
     assert math.isclose((turned - base) % 360.0, 90.0, abs_tol=1e-6) and "warning" not in quiet
     same, warned = replay("orchestrator")
     assert same == base and "write '/**/orchestrator'" in warned
+
+
+def test_unreadable_or_malformed_files_are_one_line(tmp_path: Path) -> None:
+    cases = {
+        "missing.yaml": (None, "cannot read"),
+        "broken.yaml": (
+            "/**/orchestrator:\n  ros__parameters:\n    gyro: {a: 1\n",
+            "not valid YAML",
+        ),
+        "flat.yaml": ("dwell_time: 10.0\n", "must hold exactly 'ros__parameters:'"),
+        "list.yaml": ("- 1\n- 2\n", "no top-level mapping"),
+    }
+    for name, (text, expected) in cases.items():
+        path = tmp_path / name
+        if text is not None:
+            path.write_text(text)
+        with pytest.raises(ParamFileError) as caught:
+            check_files([path], NODES)
+        assert expected in str(caught.value) and "\n" not in str(caught.value), name
