@@ -21,16 +21,19 @@ def test_every_entry_point_is_installed_and_answers_help() -> None:
     for name in scripts:
         assert (prefix / "lib" / "nfs_ros" / name).is_file(), name
     tools = ("replay", "allan", "find_north", "play", "bringup")
-    for tool in tools:
-        result = subprocess.run(
+    running = {  # side by side: each is a whole ROS-environment interpreter start
+        tool: subprocess.Popen(
             [sys.executable, str(prefix / "lib" / "nfs_ros" / tool), "--help"],
-            capture_output=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
             text=True,
-            timeout=60,
-            check=False,
         )
-        assert result.returncode == 0, (tool, result.stderr)
-        assert "usage:" in result.stdout, tool
+        for tool in tools
+    }
+    for tool, process in running.items():
+        out, err = process.communicate(timeout=60)
+        assert process.returncode == 0, (tool, err)
+        assert f"usage: nfs {tool.replace('_', '-')}" in out, tool
 
 
 def test_config_and_launch_come_from_the_install_share() -> None:
