@@ -27,6 +27,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <!-- rosbags (bag recording, on by default, and replay) is on PyPI only: the key installs it
        with pip; the code needs rosbags >= 0.11 (README, "Use it in your robot"). -->
   <exec_depend>python3-rosbags-pip</exec_depend>

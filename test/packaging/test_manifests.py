@@ -23,6 +23,7 @@ IMPORT_KEYS = {
     "yaml": "python3-yaml",
     "ruamel": "python3-ruamel.yaml",
     "matplotlib": "python3-matplotlib",
+    "scipy": "python3-scipy",
     "rosbags": "python3-rosbags-pip",
 }
 # imported only by `./nfs bench` (a development tool, not installed behaviour) or as a fallback

@@ -5,6 +5,7 @@ latitude from the simulated GNSS receiver on the default NavSatFix topic."""
 
 from __future__ import annotations
 
+import functools
 import importlib
 import os
 import re
@@ -40,6 +41,10 @@ def interface(type_name: str) -> Any:
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
+def _mark(seen: set[str], topic: str, _message: Any) -> None:
+    seen.add(topic)
+
+
 def filled(message: Any, fields: dict[str, Any]) -> Any:
     for key, value in fields.items():
         setattr(message, key, value)
@@ -52,7 +57,7 @@ def test_readme_service_call_and_action_goal_work_as_written(
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from sensor_msgs.msg import Imu
+    from sensor_msgs.msg import Imu, JointState
 
     service = readme_command("service call")[3:]
     action = [arg for arg in readme_command("action send_goal")[3:] if arg != "--feedback"]
@@ -67,12 +72,17 @@ def test_readme_service_call_and_action_goal_work_as_written(
     executor.add_node(node)
     try:
         # a robot's script waits for the streams before asking (start-up readiness: issue 11)
-        seen: list[int] = []
-        node.create_subscription(Imu, "/nfs/gyro/rate", lambda _: seen.append(1), 10)
+        seen: set[str] = set()
+        for topic, msg_type in (
+            ("/nfs/gyro/rate", Imu),
+            ("/nfs/inclinometer/tilt", Imu),
+            ("/nfs/turntable/joint_states", JointState),
+        ):
+            node.create_subscription(msg_type, topic, functools.partial(_mark, seen, topic), 10)
         deadline = time.monotonic() + TIMEOUT
-        while not seen and time.monotonic() < deadline and process.poll() is None:
+        while len(seen) < 3 and time.monotonic() < deadline and process.poll() is None:
             executor.spin_once(timeout_sec=0.2)
-        assert seen, (tmp_path / "bringup.log").read_text()[-2000:]
+        assert len(seen) == 3, (seen, (tmp_path / "bringup.log").read_text()[-2000:])
 
         name, type_name, request = service
         assert re.fullmatch(r"/nfs/find_north", name) and type_name.endswith("srv/FindNorth")
