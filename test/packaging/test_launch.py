@@ -101,3 +101,21 @@ def test_readme_lifecycle_manager_manages_only_lifecycle_nodes() -> None:
     assert settings["node_names"]
     for name in settings["node_names"]:
         assert issubclass(classes[name], LifecycleNode), name
+
+
+def test_every_launch_argument_the_docs_use_is_declared() -> None:
+    import re as regex
+
+    from launch_standins import DeclareLaunchArgument
+
+    declared = {
+        entity.name
+        for entity in load_launch_description(LAUNCH).entities
+        if isinstance(entity, DeclareLaunchArgument)
+    }
+    used = set()
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        text = doc.read_text().replace("\\\n", " ")
+        for line in regex.findall(r"ros2 launch nfs_ros bringup\.launch\.py[^\n`]*", text):
+            used |= set(regex.findall(r"(\w+):=", line.split("#")[0]))
+    assert used and used <= declared, used - declared
