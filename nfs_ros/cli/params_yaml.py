@@ -8,9 +8,9 @@ orchestrator itself uses (``core.config.load_params_file``: the node will see th
 
 Node sections recognised (the loader's rule): ``/**`` and any key whose last path segment is the
 node name (``orchestrator``, ``/nfs/orchestrator``, ``/**/orchestrator``). Node-specific values
-override ``/**`` ones, so a key is replaced where it takes effect: in every node-specific
-section that sets it, else in ``/**``; a key set nowhere is added to the last node-specific
-section (or ``/**``), nested (``gyro: key:``) or dotted (``gyro.key:``) as the section already
+override ``/**`` ones in this project's loader, while rcl applies matching sections in file
+order; so a key is replaced in every such section that sets it (no stale value can shadow the
+new one), and a key set nowhere is added to the last node-specific section (or ``/**``), nested (``gyro: key:``) or dotted (``gyro.key:``) as the section already
 writes that group; a file without any section for the node gets a ``/**/<node>`` section.
 """
 
@@ -236,9 +236,8 @@ def update_parameters(
     for key, value in values.items():
         new = _Float(float(value))
         comment = (comments or {}).get(key)
-        holders = [s for s in specific if _lookup(data[s][PARAMS_KEY], group, key)]
-        if not holders and wildcard is not None:
-            holders = [wildcard] if _lookup(data[wildcard][PARAMS_KEY], group, key) else []
+        sections = [*specific, *([] if wildcard is None else [wildcard])]
+        holders = [s for s in sections if _lookup(data[s][PARAMS_KEY], group, key)]
         for section in holders:
             found = _lookup(data[section][PARAMS_KEY], group, key)
             assert found is not None

@@ -74,7 +74,7 @@ def test_namespaced_sections_are_edited_in_place(tmp_path: Path, section: str) -
 
 
 def test_wildcard_and_node_sections(tmp_path: Path) -> None:
-    """A key is replaced where the node reads it: the node section overrides '/**'."""
+    """A key is replaced in every section the node reads it from; new keys go to the node's."""
     params = tmp_path / "p.yaml"
     params.write_text(
         "/**:\n"
@@ -90,7 +90,7 @@ def test_wildcard_and_node_sections(tmp_path: Path) -> None:
     data = yaml.safe_load(params.read_text())
     shared = data["/**"]["ros__parameters"]
     node = data["/nfs/orchestrator"]["ros__parameters"]["gyro"]
-    assert shared["gyro.arw_deg_per_sqrt_h"] == 0.3  # overridden by the node section: kept
+    assert shared["gyro.arw_deg_per_sqrt_h"] == 0.0123456  # no stale value left to shadow it
     assert node["arw_deg_per_sqrt_h"] == 0.0123456
     assert shared["gyro.bias_instability_deg_per_h"] == 0.0  # only '/**' sets it
     assert node["rate_random_walk_deg_per_h_per_sqrt_h"] == 0.01  # new: in the node section
