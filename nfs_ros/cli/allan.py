@@ -23,10 +23,12 @@ from nfs_ros.core.units import (
     rad_per_s_to_deg_per_h,
     rad_per_sqrt_s_to_deg_per_sqrt_h,
 )
-from nfs_ros.errors import ConfigError, EstimationError
+from nfs_ros.errors import BagError, ConfigError, EstimationError
 
 DEFAULT_LATITUDE_DEG = 45.0
-PARAM_KEYS = {  # CONTRACT §4 names (rate random walk added) → reading
+TURNTABLE_TOLERANCE_DEG = 0.05  # turntable angle range over the record that counts as moved
+TILT_TOLERANCE_DEG = 0.05  # change of the inclinometer's orientation that counts as moved
+PARAM_KEYS = {  # CONTRACT §4 names (rate random walk added) → fit term
     "arw_deg_per_sqrt_h": "arw",
     "bias_instability_deg_per_h": "bias_instability",
     "rate_random_walk_deg_per_h_per_sqrt_h": "rate_random_walk",
@@ -38,6 +40,28 @@ _TO_USER = {
     "rate_random_walk": lambda v: v * _RRW_SCALE,
 }
 _UNITS = {"arw": "°/√h", "bias_instability": "°/h", "rate_random_walk": "°/h/√h"}
+_FIT_KEYS = {  # fit term → (JSON key, conversion to user units, unit, symbol)
+    "quantization": ("quantization_urad", lambda v: v * 1e6, "µrad", "Q"),
+    "arw": ("arw_deg_per_sqrt_h", _TO_USER["arw"], _UNITS["arw"], "N"),
+    "bias_instability": (
+        "bias_instability_deg_per_h",
+        _TO_USER["bias_instability"],
+        _UNITS["bias_instability"],
+        "B",
+    ),
+    "rate_random_walk": (
+        "rate_random_walk_deg_per_h_per_sqrt_h",
+        _TO_USER["rate_random_walk"],
+        _UNITS["rate_random_walk"],
+        "K",
+    ),
+    "rate_ramp": (
+        "rate_ramp_deg_per_h_per_h",
+        lambda v: rad_per_s_to_deg_per_h(v) * 3600.0,
+        "°/h²",
+        "R",
+    ),
+}
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,12 +73,16 @@ class Recording:
     rate: NDArray[np.float64]
     rate_hz: float
     sampling: allan.SamplingReport | None
+    motion: tuple[str, ...] = ()  # why the record is not static (empty: it is)
+    notes: tuple[str, ...] = ()  # warnings about the input that do not stop the analysis
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `./nfs allan`."""
     parser.add_argument("input", help="bag (directory or .mcap), .csv or .npy of rate in rad/s")
-    parser.add_argument("--topic", help="Imu topic (default /nfs/gyro/rate or the only Imu)")
+    parser.add_argument(
+        "--topic", help="Imu topic (default: the bag's one gyro/rate Imu topic, any namespace)"
+    )
     parser.add_argument("--rate", type=float, help="sample rate, Hz (csv/npy without times)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--plot", type=Path, metavar="FILE.png", help="write the log-log plot")
@@ -72,6 +100,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"latitude for the accuracy prediction (default {DEFAULT_LATITUDE_DEG})",
     )
     parser.add_argument("--taus", choices=allan.TAU_SPACINGS, default="octave")
+    parser.add_argument(
+        "--allow-motion",
+        action="store_true",
+        help="analyse a record that is not static anyway (loud warnings; never writes params)",
+    )
 
 
 def _read_table(path: Path) -> NDArray[np.float64]:
@@ -113,17 +146,90 @@ def load_recording(path: Path, topic: str | None, rate_hz: float | None) -> Reco
         if table.ndim == 1:
             if rate_hz is None:
                 raise ConfigError(f"{path}: rate samples without times need --rate HZ")
-            return Recording(str(path), None, table, rate_hz, None)
+            return Recording(str(path), None, table, rate_hz, None, _rate_motion(table, rate_hz))
         if table.ndim != 2 or table.shape[1] != 2:
             raise ConfigError(f"{path}: expected 1 (rate) or 2 (time, rate) columns")
         stamps, rate = table[:, 0], table[:, 1]
     else:
-        from nfs_ros.bag.imu_reader import read_imu
-
-        series = read_imu(path, topic)
-        stamps, rate, topic = series.stamps, series.rate, series.topic
+        return _load_bag(path, topic, rate_hz)
     report = allan.check_sampling(stamps)
-    return Recording(str(path), topic, rate, rate_hz or report.rate_hz, report)
+    hz = rate_hz or report.rate_hz
+    return Recording(str(path), topic, rate, hz, report, _rate_motion(rate, hz))
+
+
+def _rate_motion(rate: NDArray[np.float64], rate_hz: float) -> tuple[str, ...]:
+    steps = allan.find_rate_steps(rate, rate_hz)
+    if not steps:
+        return ()
+    big = max(steps, key=lambda st: abs(st.size))
+    return (
+        f"the mean rate jumps {len(steps)} times (largest "
+        f"{rad_per_s_to_deg_per_h(big.size):+.3g} °/h at t = {big.time:.1f} s, "
+        f"{big.score:.0f} robust σ)",
+    )
+
+
+def _load_bag(path: Path, topic: str | None, rate_hz: float | None) -> Recording:
+    """The gyro topic of a bag, with the static checks the bag allows (turntable, tilt)."""
+    from nfs_ros.bag.reader import GYRO_SUFFIX, read_bag
+    from nfs_ros.bag.typestore import IMU_TYPE
+
+    contents = read_bag(path)
+    types = {name: info.msgtype for name, info in contents.topics.items()}
+    imu = sorted(t for t, kind in types.items() if kind == IMU_TYPE)
+    notes: list[str] = []
+    if topic is not None:
+        if topic not in types:
+            raise BagError(f"{path}: no topic {topic} (Imu topics: {', '.join(imu) or 'none'})")
+        if types[topic] != IMU_TYPE:
+            raise BagError(f"{path}: topic {topic} is {types[topic]}, not {IMU_TYPE}")
+        if not (topic.lstrip("/") == GYRO_SUFFIX or topic.endswith("/" + GYRO_SUFFIX)):
+            notes.append(f"{topic} is not a gyro/rate topic: analysing its angular_velocity.x")
+        chosen = topic
+    else:
+        found = contents.find_topic(GYRO_SUFFIX, IMU_TYPE, required=False)
+        if found is None:
+            raise BagError(
+                f"{path}: no gyro/rate Imu topic (Imu topics: {', '.join(imu) or 'none'}); "
+                "name one with --topic to analyse it anyway"
+            )
+        chosen = found
+    series = contents.imu[chosen]
+    if series.stamp.size == 0:
+        raise BagError(f"{path}: topic {chosen} has no messages")
+    report = allan.check_sampling(series.stamp)
+    hz = rate_hz or report.rate_hz
+    rate = series.angular_velocity_x
+    motion = list(_rate_motion(rate, hz))
+    start, end = float(np.min(series.stamp)), float(np.max(series.stamp))
+    for name, joints in sorted(contents.joints.items()):
+        inside = (joints.stamp >= start) & (joints.stamp <= end)
+        if np.count_nonzero(inside) >= 2:
+            span = math.degrees(float(np.ptp(joints.position[inside])))
+            if span > TURNTABLE_TOLERANCE_DEG:
+                motion.append(f"the turntable moved {span:.3g}° during the record ({name})")
+    for name, tilt in sorted(contents.imu.items()):
+        if name == chosen or tilt.orientation is None or tilt.orientation.shape[0] < 2:
+            continue
+        q = tilt.orientation[(tilt.stamp >= start) & (tilt.stamp <= end)]
+        change = _orientation_change_deg(q)
+        if change > TILT_TOLERANCE_DEG:
+            motion.append(f"the tilt changed {change:.3g}° during the record ({name})")
+    if not contents.complete:
+        notes.append(contents.warning)
+    return Recording(str(path), chosen, rate, hz, report, tuple(motion), tuple(notes))
+
+
+def _orientation_change_deg(quat: NDArray[np.float64]) -> float:
+    """Largest rotation (°) between the median orientations of 32 blocks of a stream (medians,
+    so single noisy samples do not count): 2·acos|q_i·q_j| over every pair of blocks."""
+    if quat.shape[0] < 2:
+        return 0.0
+    blocks = min(32, quat.shape[0])
+    means = np.array([np.median(b, axis=0) for b in np.array_split(quat, blocks)])
+    means /= np.linalg.norm(means, axis=1, keepdims=True)
+    dots = np.clip(np.abs(means @ means.T), 0.0, 1.0)
+    return float(np.degrees(2.0 * np.arccos(np.min(dots))))
 
 
 def _sampling_warning(report: allan.SamplingReport) -> str | None:
@@ -154,7 +260,32 @@ def _reading_json(name: str, r: allan.LineReading) -> dict[str, Any]:
         "tau_range_s": [_num(r.tau_range[0]), _num(r.tau_range[1])],
         "slope": _num(r.slope),
         "observed": r.observed,
+        "kind": "measured" if r.observed else "upper bound",
     }
+
+
+def _estimate_json(name: str, e: allan.TermEstimate) -> dict[str, Any]:
+    conv = _FIT_KEYS[name][1]
+    return {
+        "value": conv(e.value),
+        "lo": conv(e.lo),
+        "hi": conv(e.hi),
+        "detected": e.detected,
+        "kind": "measured" if e.detected else "upper bound",
+    }
+
+
+def describe_estimate(name: str, e: allan.TermEstimate, confidence: float) -> str:
+    """One phrase for a fitted term: "0.01203 °/√h (68 % interval 0.0119–0.0121), measured" or
+    "not in the data: 0 (≤ 0.0042 °/h at 68 %), a bound"."""
+    _, conv, unit, _ = _FIT_KEYS[name]
+    level = f"{confidence:.0%}"
+    if e.detected:
+        return (
+            f"{conv(e.value):.4g} {unit} ({level} interval {conv(e.lo):.4g}–{conv(e.hi):.4g}), "
+            "measured"
+        )
+    return f"not in the data: 0 (≤ {conv(e.hi):.3g} {unit} at {level}), a bound"
 
 
 def build_report(
@@ -201,15 +332,16 @@ def build_report(
             ),
         },
         "fit": {
-            "quantization_urad": fit.quantization * 1e6,
-            "arw_deg_per_sqrt_h": _TO_USER["arw"](fit.arw),
-            "bias_instability_deg_per_h": deg_h(fit.bias_instability),
-            "rate_random_walk_deg_per_h_per_sqrt_h": _TO_USER["rate_random_walk"](
-                fit.rate_random_walk
-            ),
-            "rate_ramp_deg_per_h_per_h": deg_h(fit.rate_ramp) * 3600.0,
+            **{key: conv(getattr(fit, name)) for name, (key, conv, _, _) in _FIT_KEYS.items()},
             "rms_relative_residual": fit.rms_relative_residual,
+            "reduced_chi2": _num(fit.reduced_chi2),
+            "confidence": fit.confidence,
+            "terms": {
+                key: _estimate_json(name, fit.estimates[name])
+                for name, (key, _, _, _) in _FIT_KEYS.items()
+            },
         },
+        "static": {"static": not rec.motion, "reasons": list(rec.motion)},
         "prediction": {
             "latitude_deg": math.degrees(pred.latitude),
             "total_time_s": pred.total_time.tolist(),
@@ -223,6 +355,16 @@ def build_report(
             },
         },
     }
+
+
+_FIT_LABELS = {
+    "quantization_urad": "quantisation Q",
+    "arw_deg_per_sqrt_h": "angle random walk N",
+    "bias_instability_deg_per_h": "bias instability B",
+    "rate_random_walk_deg_per_h_per_sqrt_h": "rate random walk K",
+    "rate_ramp_deg_per_h_per_h": "rate ramp R",
+}
+_FIT_NAME = {key: name for name, (key, _, _, _) in _FIT_KEYS.items()}
 
 
 def _print_table(report: dict[str, Any]) -> None:
@@ -240,7 +382,7 @@ def _print_table(report: dict[str, Any]) -> None:
     ):  # fmt: skip
         print(f"{row[0]:10.4g} {row[1]:11.4g} {row[2]:11.4g} {row[3]:11.4g} {row[4]:10.4g} "
               f"{row[5]:3d}")  # fmt: skip
-    print("\nIEEE 952 readings                     value   read from τ (s)   slope  observed")
+    print("\nIEEE 952 readings (cross-check)       value   read from τ (s)   slope  kind")
     labels = {
         "arw_deg_per_sqrt_h": "angle random walk (−½ line at 1 s)  °/√h",
         "bias_instability_deg_per_h": "bias instability (min / 0.664)      °/h",
@@ -252,16 +394,20 @@ def _print_table(report: dict[str, Any]) -> None:
         value = "n/a" if r["value"] is None else f"{r['value']:.4g}"
         span = "n/a" if lo is None else f"{lo:.3g} – {hi:.3g}"
         slope = "n/a" if r["slope"] is None else f"{r['slope']:+.2f}"
-        print(f"{label} {value:>9} {span:>17} {slope:>7}  {'yes' if r['observed'] else 'no'}")
+        print(f"{label} {value:>9} {span:>17} {slope:>7}  {r['kind']}")
     f = report["fit"]
     print(
-        f"\nnoise-model fit (cross-check): ARW {f['arw_deg_per_sqrt_h']:.4g} °/√h, "
-        f"bias instability {f['bias_instability_deg_per_h']:.4g} °/h, "
-        f"RRW {f['rate_random_walk_deg_per_h_per_sqrt_h']:.4g} °/h/√h, "
-        f"quantisation {f['quantization_urad']:.4g} µrad, "
-        f"ramp {f['rate_ramp_deg_per_h_per_h']:.4g} °/h², "
-        f"rms residual {f['rms_relative_residual']:.1%}"
+        f"\nnoise-model fit (written by --write-params; {f['confidence']:.0%} intervals, "
+        f"rms residual {f['rms_relative_residual']:.1%}, reduced χ² {f['reduced_chi2'] or 0:.2g})"
     )
+    for key, label in _FIT_LABELS.items():
+        t = f["terms"][key]
+        unit = _FIT_KEYS[_FIT_NAME[key]][2]
+        if t["detected"]:
+            text = f"{t['value']:.4g} {unit}  [{t['lo']:.4g}, {t['hi']:.4g}]  measured"
+        else:
+            text = f"0  (≤ {t['hi']:.3g} {unit})  not in the data: upper bound"
+        print(f"  {label:<26} {text}")
     p = report["prediction"]
     schemes = list(p["sigma_deg"])
     print(f"\npredicted heading 1σ (°) at latitude {p['latitude_deg']:.4g}°, best geometry")
@@ -276,13 +422,47 @@ def _print_table(report: dict[str, Any]) -> None:
     ))  # fmt: skip
 
 
+def term_labels(terms: allan.NoiseTerms) -> dict[str, str]:
+    """Legend labels of the plot: fit terms (measured or bound) and the IEEE 952 readings.
+
+    Keys: the fit term names, and "reading_" + reading name. A term the fit does not find is
+    labelled as a bound, and so is a reading the fit does not confirm: nothing that is only a
+    bound is labelled as a measurement.
+    """
+    fit = terms.fit
+    labels: dict[str, str] = {}
+    for name, (_, conv, unit, symbol) in _FIT_KEYS.items():
+        e = fit.estimates[name]
+        if e.detected:
+            labels[name] = (
+                f"{symbol} = {conv(e.value):.4g} {unit} [{conv(e.lo):.4g}, {conv(e.hi):.4g}]"
+                " (fit, measured)"
+            )
+        else:
+            labels[name] = f"{symbol} ≤ {conv(e.hi):.3g} {unit} (bound: not in the data)"
+    for name, symbol, line in (
+        ("arw", "N", "−½ line"),
+        ("bias_instability", "B", "0.664·B floor"),
+        ("rate_random_walk", "K", "+½ line"),
+    ):
+        r: allan.LineReading = getattr(terms, name)
+        value = (
+            f"{_TO_USER[name](r.value):.3g} {_UNITS[name]}" if math.isfinite(r.value) else "n/a"
+        )
+        kind = "reading, measured" if r.observed else "reading, upper bound only"
+        labels["reading_" + name] = (
+            f"{line}: {symbol} {'=' if r.observed else '≤'} {value} ({kind})"
+        )
+    return labels
+
+
 def plot_report(
     path: Path,
     curve: allan.AllanCurve,
     terms: allan.NoiseTerms,
     pred: allan.HeadingPrediction,
 ) -> None:
-    """Write the log-log Allan plot (band, fitted model, IEEE lines, terms) and the prediction."""
+    """Write the log-log Allan plot (band, fit and its terms, IEEE lines) and the prediction."""
     try:
         import matplotlib
 
@@ -292,34 +472,39 @@ def plot_report(
         raise ConfigError("--plot needs matplotlib (pip install matplotlib)") from exc
     deg_h = rad_per_s_to_deg_per_h
     tau = curve.tau
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 5.5))
+    labels = term_labels(terms)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 6))
     ax.fill_between(tau, deg_h(curve.adev_lo), deg_h(curve.adev_hi), alpha=0.25,
                     label=f"{curve.confidence:.0%} confidence")  # fmt: skip
     ax.loglog(tau, deg_h(curve.adev), "o-", ms=3, label="overlapping ADEV")
     fine = np.geomspace(tau[0], tau[-1], 200)
-    ax.loglog(fine, deg_h(terms.fit.adev(fine)), "k:", label="noise-model fit")
-    n, b, k = terms.arw, terms.bias_instability, terms.rate_random_walk
-    if math.isfinite(n.value):
-        ax.loglog(fine, deg_h(n.value / np.sqrt(fine)), "--", label="−½ line (ARW)")
+    ax.loglog(fine, deg_h(terms.fit.adev(fine)), "k-", lw=1, label="noise-model fit")
+    floor = 0.3 * deg_h(float(np.min(curve.adev_lo)))
+    for k, name in enumerate(allan.FIT_TERMS):
+        e = terms.fit.estimates[name]
+        if e.detected:
+            ax.loglog(fine, deg_h(terms.fit.term_adev(name, fine)), "-", c=f"C{k + 1}", lw=1.2,
+                      label=labels[name])  # fmt: skip
+        elif e.hi > 0.0:  # dotted and grey: the most of it the data allow
+            ax.loglog(fine, deg_h(terms.fit.term_adev(name, fine, e.hi)), ":", c="0.55",
+                      lw=1, label=labels[name])  # fmt: skip
+    for name, style in (("arw", "--"), ("rate_random_walk", "--")):
+        r: allan.LineReading = getattr(terms, name)
+        if math.isfinite(r.value):
+            line = r.value / np.sqrt(fine) if name == "arw" else r.value * np.sqrt(fine / 3.0)
+            ax.loglog(fine, deg_h(line), style, c="0.3" if r.observed else "0.75", lw=0.8,
+                      label=labels["reading_" + name])  # fmt: skip
+    b = terms.bias_instability
     if math.isfinite(b.value):
-        ax.axhline(deg_h(b.value * allan.BIAS_INSTABILITY_FACTOR), ls="--", c="C3",
-                   label="0.664·B")  # fmt: skip
-    if math.isfinite(k.value):
-        ax.loglog(fine, deg_h(k.value * np.sqrt(fine / 3.0)), "--", label="+½ line (RRW)")
-    text = "\n".join(
-        f"{label} = {_TO_USER[name](r.value):.4g} {_UNITS[name]}"
-        + ("" if r.observed else " (bound)")
-        for label, name, r in (("N", "arw", n), ("B", "bias_instability", b),
-                               ("K", "rate_random_walk", k))
-    )  # fmt: skip
-    ax.text(0.03, 0.04, text, transform=ax.transAxes, va="bottom",
-            bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8})  # fmt: skip
-    ax.set_ylim(bottom=0.5 * deg_h(float(np.min(curve.adev_lo))))
+        ax.axhline(deg_h(b.value * allan.BIAS_INSTABILITY_FACTOR), ls="--", lw=0.8,
+                   c="0.3" if b.observed else "0.75",
+                   label=labels["reading_bias_instability"])  # fmt: skip
+    ax.set_ylim(bottom=floor)
     ax.set_xlabel("τ (s)")
     ax.set_ylabel("Allan deviation (°/h)")
-    ax.set_title("Gyro Allan deviation")
+    ax.set_title("Gyro Allan deviation: fit terms measured (solid) or bounds (dotted)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=7, loc="upper right")
     for name, sigma in pred.sigma.items():
         bx.loglog(pred.total_time, np.degrees(sigma), label=name)
         bx.plot(pred.best_time[name], math.degrees(pred.best_sigma[name]), "k.", ms=8)
@@ -340,16 +525,21 @@ def plot_report(
 
 
 def write_params(path: Path, terms: allan.NoiseTerms) -> dict[str, float]:
-    """Write the IEEE 952 readings as gyro.* parameters into an orchestrator YAML."""
+    """Write the noise-model fit as gyro.* parameters into an orchestrator YAML.
+
+    A term the fit does not find is written as 0; each line's comment says which values are
+    measured (with their interval) and which are bounds.
+    """
     from nfs_ros.cli.params_yaml import update_parameters
 
+    fit = terms.fit
     values: dict[str, float] = {}
+    comments: dict[str, str] = {}
     for key, name in PARAM_KEYS.items():
-        reading: allan.LineReading = getattr(terms, name)
-        if not math.isfinite(reading.value):
-            raise EstimationError(f"cannot write gyro.{key}: the curve gives no reading")
-        values[key] = float(_TO_USER[name](reading.value))
-    update_parameters(path, "gyro", values)
+        e = fit.estimates[name]
+        values[key] = float(_TO_USER[name](e.value))
+        comments[key] = "./nfs allan fit: " + describe_estimate(name, e, fit.confidence)
+    update_parameters(path, "gyro", values, comments=comments)
     return values
 
 
@@ -360,6 +550,21 @@ def run(args: argparse.Namespace) -> int:
     if not math.isfinite(args.latitude) or abs(args.latitude) > 89.9:
         raise ConfigError(f"--latitude must be within ±89.9°, got {args.latitude}")
     rec = load_recording(Path(args.input), args.topic, args.rate)
+    if rec.motion and not args.allow_motion:
+        raise EstimationError(
+            f"{rec.source}: not a static record: "
+            + "; ".join(rec.motion)
+            + " (cut the static part, or --allow-motion to analyse it anyway)"
+        )
+    if rec.motion and args.write_params is not None:
+        raise ConfigError(
+            f"{rec.source}: not a static record, refusing --write-params: " + "; ".join(rec.motion)
+        )
+    for note in rec.notes:
+        print(f"nfs allan: warning: {note}", file=sys.stderr)
+    for reason in rec.motion:
+        print(f"nfs allan: warning: NOT STATIC, the noise terms are wrong: {reason}",
+              file=sys.stderr)  # fmt: skip
     if rec.sampling is not None and (warning := _sampling_warning(rec.sampling)):
         print(f"nfs allan: warning: {warning}", file=sys.stderr)
     curve = allan.allan_deviation(rec.rate, rec.rate_hz, taus=args.taus)
@@ -381,5 +586,5 @@ def run(args: argparse.Namespace) -> int:
         if "plot" in report:
             print(f"plot written to {report['plot']}")
         if "params_file" in report:
-            print(f"gyro parameters written to {report['params_file']}")
+            print(f"gyro parameters (the fit) written to {report['params_file']}")
     return 0

@@ -10,8 +10,9 @@ Node sections recognised (the loader's rule): ``/**`` and any key whose last pat
 node name (``orchestrator``, ``/nfs/orchestrator``, ``/**/orchestrator``). Node-specific values
 override ``/**`` ones in this project's loader, while rcl applies matching sections in file
 order; so a key is replaced in every such section that sets it (no stale value can shadow the
-new one), and a key set nowhere is added to the last node-specific section (or ``/**``), nested (``gyro: key:``) or dotted (``gyro.key:``) as the section already
-writes that group; a file without any section for the node gets a ``/**/<node>`` section.
+new one), and a key set nowhere is added to the last node-specific section (or ``/**``),
+nested (``gyro: key:``) or dotted (``gyro.key:``) as the section already writes that group; a
+file without any section for the node gets a ``/**/<node>`` section.
 """
 
 from __future__ import annotations

@@ -15,9 +15,11 @@ Confidence intervals use the equivalent degrees of freedom of NIST SP 1065 Table
 type identified per τ by the lag-1 autocorrelation (Riley & Greenhall 2004, SP 1065 §5.6), and
 chi-squared quantiles (SP 1065 eq. 45).
 
-Noise terms follow IEEE Std 952-1997 Annex C: angle random walk N from the −½ line at τ = 1 s,
-bias instability B = flat minimum / 0.664, rate random walk K from the +½ line at τ = 3 s. A
-weighted, non-negative least-squares fit of the whole noise model is the cross-check.
+The noise terms are a weighted, non-negative least-squares fit of the IEEE Std 952 model
+(quantisation, angle random walk, bias instability, rate random walk, rate ramp), each with a
+confidence interval, and a term the data do not need is 0 with an upper bound. The graphical
+IEEE 952 Annex C readings (−½ line at τ = 1 s, flat minimum / 0.664, +½ line at τ = 3 s) are
+the cross-check; they are upper bounds wherever the terms' regions overlap.
 """
 
 from __future__ import annotations
@@ -111,8 +113,43 @@ class LineReading:
 
 
 @dataclass(frozen=True)
+class TermEstimate:
+    """One term of the noise-model fit with its confidence interval (SI units).
+
+    Attributes:
+        value: the fitted value; 0 for a term the data do not show (``detected`` False).
+        lo: lower end of the interval (0 for a term not detected).
+        hi: upper end of the interval; for a term not detected, the upper bound the data
+            allow (the most that could hide in the curve at the fit's confidence level).
+        detected: the fit needs the term: its variance coefficient is at least
+            ``DETECTION_SIGMAS`` standard errors above 0. Otherwise the term is a bound.
+    """
+
+    value: float
+    lo: float
+    hi: float
+    detected: bool
+
+
+FIT_TERMS = ("quantization", "arw", "bias_instability", "rate_random_walk", "rate_ramp")
+DETECTION_SIGMAS = 2.0  # a term is "measured" when its coefficient is ≥ 2 standard errors
+# The ADEV points share data, so their errors are correlated and a fit that treats them as
+# independent overstates its precision. Each term's variance is inflated by these factors,
+# calibrated on simulated records (standard scores of 16 seeds per record type: ×2 gives unit
+# spread for Q, N and B; the long-τ terms, read from a few strongly correlated octaves, need ×6).
+# `./nfs bench allan` reports the resulting interval coverage.
+POINT_CORRELATION_INFLATION = {
+    "quantization": 2.0,
+    "arw": 2.0,
+    "bias_instability": 2.0,
+    "rate_random_walk": 6.0,
+    "rate_ramp": 6.0,
+}
+
+
+@dataclass(frozen=True)
 class NoiseFit:
-    """Weighted NNLS fit of σ²(τ) = 3Q²/τ² + N²/τ + 0.664²B² + K²τ/3 + R²τ²/2 (IEEE 952).
+    """Weighted fit of σ²(τ) = 3Q²/τ² + N²/τ + 0.664²B² + K²τ/3 + R²τ²/2 (IEEE 952).
 
     Attributes:
         quantization: Q, rad (angle quantisation).
@@ -121,6 +158,10 @@ class NoiseFit:
         rate_random_walk: K, rad/s/√s.
         rate_ramp: R, rad/s².
         rms_relative_residual: EDF-weighted rms of σ²_fit/σ² − 1 over the curve.
+        estimates: term name (``FIT_TERMS``) → value with its interval and whether detected.
+        confidence: two-sided confidence level of the intervals.
+        reduced_chi2: weighted residual χ² per degree of freedom (≈ 1 when the model fits
+            within the curve's own scatter; above 1 the intervals are widened by it).
     """
 
     quantization: float
@@ -129,11 +170,22 @@ class NoiseFit:
     rate_random_walk: float
     rate_ramp: float
     rms_relative_residual: float
+    estimates: Mapping[str, TermEstimate] = field(default_factory=dict)
+    confidence: float = ONE_SIGMA
+    reduced_chi2: float = math.nan
 
     def adev(self, tau: ArrayLike) -> NDArray[np.float64]:
         """Allan deviation of the fitted model at ``tau`` (s)."""
         t = np.asarray(tau, dtype=np.float64)
         return np.sqrt(_design(t) @ np.array(self._coefficients()))
+
+    def term_adev(
+        self, name: str, tau: ArrayLike, value: float | None = None
+    ) -> NDArray[np.float64]:
+        """Allan deviation of one term alone (its fitted value, or ``value``) at ``tau``."""
+        t = np.asarray(tau, dtype=np.float64)
+        v = getattr(self, name) if value is None else value
+        return np.sqrt(_design(t)[..., FIT_TERMS.index(name)] * v * v)
 
     def _coefficients(self) -> tuple[float, float, float, float, float]:
         return (
@@ -417,7 +469,11 @@ def allan_deviation(
     m = averaging_factors(y.size, taus)
     adev, averages = _adev_and_averages(y, m, True)
     n_phase = y.size + 1
-    alpha = identify_noise(averages, m, adev)
+    # a gyro's noise types follow each other in τ (quantisation α=2, angle random walk 0, bias
+    # instability −1, rate random walk −2): α never rises with τ. A rise is a misidentification
+    # from few averages (white PM there would give the point an EDF of N/2 at any τ and let it
+    # outweigh the whole curve in the fit), so it is held at the shorter τ's type.
+    alpha = np.minimum.accumulate(identify_noise(averages, m, adev))
     edf = np.array([edf_oadev(n_phase, int(mi), int(ai)) for mi, ai in zip(m, alpha, strict=True)])
     p_lo = (1.0 - confidence) / 2.0
     chi_hi = np.array([chi2_ppf(1.0 - p_lo, e) for e in edf])
@@ -690,7 +746,8 @@ def read_noise_terms(curve: AllanCurve) -> NoiseTerms:
 
     All three are read among points with EDF ≥ 50 when there are any.
     Every other noise adds variance, so where the terms' regions overlap these readings are
-    upper bounds (the model fit is then the better figure).
+    upper bounds; a reading is ``observed`` only where the model fit confirms its term
+    dominates there. The fit (``NoiseTerms.fit``) is the better figure and what gets written.
     """
     if curve.tau.size < 2:
         raise EstimationError("reading noise terms needs an Allan curve of at least 2 points")
@@ -713,9 +770,28 @@ def read_noise_terms(curve: AllanCurve) -> NoiseTerms:
     if np.any(right & solid):
         right &= solid
     rrw = _line_reading(curve, adev * np.sqrt(3.0 / tau), right, 0.5)
+    fit = fit_noise_model(curve)
     return NoiseTerms(
-        arw=arw, bias_instability=bias, rate_random_walk=rrw, fit=fit_noise_model(curve)
+        arw=_confirmed(arw, "arw", fit),
+        bias_instability=_confirmed(bias, "bias_instability", fit),
+        rate_random_walk=_confirmed(rrw, "rate_random_walk", fit),
+        fit=fit,
     )
+
+
+def _confirmed(reading: LineReading, name: str, fit: NoiseFit) -> LineReading:
+    """The reading, ``observed`` only if the fit also finds the term and the term makes up at
+    least half of the fitted σ² where the line was read (else it is an upper bound).
+
+    The slope alone cannot tell: where angle and rate random walk cross, the curve has a flat
+    minimum of slope 0 with no bias instability at all.
+    """
+    if not (reading.observed and math.isfinite(reading.tau)):
+        return reading
+    total = float(fit.adev(reading.tau) ** 2)
+    share = float(fit.term_adev(name, reading.tau) ** 2) / total if total > 0.0 else 0.0
+    observed = fit.estimates[name].detected and share >= 0.5
+    return LineReading(reading.value, reading.tau, reading.tau_range, reading.slope, observed)
 
 
 def _design(tau: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -727,28 +803,18 @@ def _design(tau: NDArray[np.float64]) -> NDArray[np.float64]:
     )
 
 
-def fit_noise_model(curve: AllanCurve) -> NoiseFit:
-    """Weighted non-negative least squares of the five-term noise model on σ²(τ).
-
-    Each point is weighted by its EDF over σ⁴ (var σ² ≈ 2σ⁴/EDF), i.e. relative residuals. The
-    non-negativity is exact: every subset of the five terms is solved and the best feasible
-    subset kept (32 small solves).
-    """
-    s2 = curve.adev**2
-    ok = np.isfinite(s2) & (s2 > 0.0)
-    if np.count_nonzero(ok) < 1:
-        raise EstimationError("no usable Allan deviation points to fit a noise model to")
-    a = _design(curve.tau[ok])
-    w = np.sqrt(curve.edf[ok]) / s2[ok]
-    aw = a * w[:, None]
-    bw = s2[ok] * w
+def _nnls(
+    aw: NDArray[np.float64], bw: NDArray[np.float64], cols: Sequence[int]
+) -> NDArray[np.float64]:
+    """Exact non-negative least squares over the columns ``cols``: every subset is solved and
+    the best feasible one kept (at most 32 small solves)."""
     best_cost = math.inf
-    best = np.zeros(5)
-    for size in range(1, 6):
-        for cols in itertools.combinations(range(5), size):
-            if len(cols) > aw.shape[0]:
+    best = np.zeros(aw.shape[1])
+    for size in range(1, len(cols) + 1):
+        for subset in itertools.combinations(cols, size):
+            if len(subset) > aw.shape[0]:
                 continue
-            sub = aw[:, cols]
+            sub = aw[:, subset]
             scale = np.linalg.norm(sub, axis=0)
             sol, *_ = np.linalg.lstsq(sub / scale, bw, rcond=None)
             coef = sol / scale
@@ -757,13 +823,91 @@ def fit_noise_model(curve: AllanCurve) -> NoiseFit:
             cost = float(np.sum((sub @ coef - bw) ** 2))
             if cost < best_cost * (1.0 - 1e-12):
                 best_cost = cost
-                best = np.zeros(5)
-                best[list(cols)] = coef
-    weights = curve.edf[ok]
-    rel = a @ best / s2[ok] - 1.0
-    rms = math.sqrt(float(np.sum(weights * rel**2) / np.sum(weights)))
-    q, n, b, k, r = (math.sqrt(v) for v in best)
-    return NoiseFit(q, n, b, k, r, rms)
+                best = np.zeros(aw.shape[1])
+                best[list(subset)] = coef
+    return best
+
+
+def _ls_covariance(aw: NDArray[np.float64], cols: Sequence[int]) -> NDArray[np.float64]:
+    """Covariance of the weighted least-squares coefficients of ``cols`` (unit weights)."""
+    sub = aw[:, list(cols)]
+    scale = np.linalg.norm(sub, axis=0)
+    inv = np.linalg.pinv((sub / scale).T @ (sub / scale))
+    return inv / np.outer(scale, scale)
+
+
+def fit_noise_model(curve: AllanCurve) -> NoiseFit:
+    """Weighted fit of the five-term noise model on σ²(τ), with a confidence interval per term.
+
+    - Weights: var σ² ≈ 2σ⁴/EDF, with σ the model's own (iterated), so a point that scatters low
+      does not pull the fit down; non-negative least squares, exact (every subset of terms).
+    - Terms the data do not need are dropped one at a time (the least significant first, while
+      its coefficient is below ``DETECTION_SIGMAS`` standard errors) and the rest refitted: a
+      rate ramp or a flicker floor that only trades variance with its neighbours would otherwise
+      take some of theirs. A dropped term is reported as 0 with the upper bound the data allow.
+    - Intervals: from the coefficients' covariance, inflated by ``POINT_CORRELATION_INFLATION``
+      (the points are correlated) and by the reduced χ² when the model fits worse than the
+      curve's scatter; two-sided at the curve's confidence level, on the variance coefficient,
+      then square-rooted.
+    """
+    s2 = curve.adev**2
+    ok = np.isfinite(s2) & (s2 > 0.0) & np.isfinite(curve.edf)
+    if np.count_nonzero(ok) < 1:
+        raise EstimationError("no usable Allan deviation points to fit a noise model to")
+    a = _design(curve.tau[ok])
+    y = s2[ok]
+    edf = curve.edf[ok]
+    z = -_normal_ppf((1.0 - curve.confidence) / 2.0)
+    active = list(range(len(FIT_TERMS)))
+    model = y.copy()
+    while True:
+        for _ in range(20):  # iteratively reweighted: weights from the model, not the data
+            w = np.sqrt(edf / 2.0) / model
+            coef = _nnls(a * w[:, None], y * w, active)
+            fitted = a @ coef
+            if not np.all(fitted > 0.0):
+                break
+            new_model = np.maximum(fitted, 1e-3 * y)
+            if np.allclose(new_model, model, rtol=1e-6, atol=0.0):
+                break
+            model = new_model
+        w = np.sqrt(edf / 2.0) / model
+        aw = a * w[:, None]
+        used = [j for j in active if coef[j] > 0.0]
+        dof = max(1, y.size - len(used))
+        chi2 = float(np.sum(((a @ coef - y) * w) ** 2)) / dof
+        inflation = np.array([POINT_CORRELATION_INFLATION[FIT_TERMS[j]] for j in used])
+        inflation *= max(1.0, chi2)
+        cov = _ls_covariance(aw, used) * np.sqrt(np.outer(inflation, inflation))
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        significance = [coef[j] / sd[i] if sd[i] > 0.0 else math.inf for i, j in enumerate(used)]
+        if len(used) < len(active) or (used and min(significance) < DETECTION_SIGMAS):
+            drop = [j for j in active if j not in used]
+            if not drop:
+                drop = [used[int(np.argmin(significance))]]
+            if len(active) - len(drop) >= 1:
+                active = [j for j in active if j not in drop]
+                continue
+        break
+    estimates: dict[str, TermEstimate] = {}
+    for j, name in enumerate(FIT_TERMS):
+        if j in used:
+            i = used.index(j)
+            lo, hi = coef[j] - z * sd[i], coef[j] + z * sd[i]
+            estimates[name] = TermEstimate(
+                math.sqrt(coef[j]), math.sqrt(max(lo, 0.0)), math.sqrt(hi), True
+            )
+        else:  # the most of it the data allow: fit it back in, unconstrained
+            cols = [*used, j]
+            sol, *_ = np.linalg.lstsq(aw[:, cols], y * w, rcond=None)
+            var_j = float(_ls_covariance(aw, cols)[-1, -1]) * max(1.0, chi2)
+            var_j *= POINT_CORRELATION_INFLATION[name]
+            hi = max(float(sol[-1]), 0.0) + z * math.sqrt(max(var_j, 0.0))
+            estimates[name] = TermEstimate(0.0, 0.0, math.sqrt(hi), False)
+    rel = a @ coef / y - 1.0
+    rms = math.sqrt(float(np.sum(edf * rel**2) / np.sum(edf)))
+    q, n, b, k, r = (math.sqrt(v) for v in coef)
+    return NoiseFit(q, n, b, k, r, rms, estimates, curve.confidence, chi2)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -801,6 +945,59 @@ def check_sampling(stamps: ArrayLike) -> SamplingReport:
         irregular=int(np.count_nonzero(np.abs(dev) > 0.1)),
         jitter_rms=float(np.sqrt(np.mean(dev**2))) if dev.size else 0.0,
     )
+
+
+STEP_THRESHOLD = 8.0  # a block-mean change this many robust σ away from the others is a step
+_STEP_BLOCKS = (64, 512)  # two scales: a long move and a short excursion both show
+
+
+@dataclass(frozen=True)
+class RateStep:
+    """A jump of the mean rate between two adjacent blocks of a record.
+
+    Attributes:
+        time: seconds from the start of the record to the boundary of the two blocks.
+        size: change of the block mean, rad/s.
+        score: the change in robust standard deviations of the record's block-mean changes.
+    """
+
+    time: float
+    size: float
+    score: float
+
+
+def find_rate_steps(
+    rate: ArrayLike, rate_hz: float, threshold: float = STEP_THRESHOLD
+) -> list[RateStep]:
+    """Jumps of the mean rate: a record that is not static (turntable moved, base bumped).
+
+    The record is cut into 64 and into 512 blocks; the changes between adjacent block means of
+    a static gyro are stationary (white noise, flicker and rate random walk all have
+    stationary increments), so a change ``threshold`` robust σ (1.4826·MAD, never below the
+    white-noise figure) away from the median change is a step. One step per block boundary,
+    the largest score kept; sorted by time.
+    """
+    _check_rate_hz(rate_hz)
+    y = _rate_array(rate)
+    if y.size < 16:
+        return []
+    white = float(np.std(np.diff(y))) / math.sqrt(2.0)  # per-sample white part (upper bound)
+    found: dict[float, RateStep] = {}
+    for blocks in _STEP_BLOCKS:
+        length = y.size // blocks
+        if length < 8:
+            continue
+        means = y[: blocks * length].reshape(blocks, length).mean(axis=1)
+        d = np.diff(means)
+        centre = float(np.median(d))
+        spread = 1.4826 * float(np.median(np.abs(d - centre)))
+        scale = max(spread, white * math.sqrt(2.0 / length) / 4.0, 1e-300)
+        for k in np.flatnonzero(np.abs(d - centre) > threshold * scale):
+            t = round((k + 1) * length / rate_hz, 9)
+            step = RateStep(t, float(d[k]), float(abs(d[k] - centre) / scale))
+            if t not in found or step.score > found[t].score:
+                found[t] = step
+    return [found[t] for t in sorted(found)]
 
 
 # ---------------------------------------------------------------------------------------------

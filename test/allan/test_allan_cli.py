@@ -183,7 +183,7 @@ def test_write_params_keeps_other_keys_and_comments(
     assert code == 0, err
     written = json.loads(out)["written_params"]
     text = params.read_text()
-    assert "# site latitude" in text and "# datasheet" in text and "# old value" in text
+    assert "# site latitude" in text and "# datasheet" in text  # the written line: the fit
     data = yaml.safe_load(text)
     ros = data["orchestrator"]["ros__parameters"]
     assert ros["latitude_deg"] == 47.5 and ros["scheme"] == "four_position"
@@ -209,3 +209,136 @@ def test_plot_is_written(
     code, out, _ = run_cli([tmp_path / "r.npy", "--rate", RATE_HZ, "--plot", png], capsys)
     assert code == 0 and "angle random walk" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _write_rig_bag(
+    path: Path, rate: np.ndarray, *, gyro: bool = True, turn_deg: float = 0.0,
+    tilt_change_deg: float = 0.0,
+) -> None:  # fmt: skip
+    """A bag like a bringup's: gyro rate, inclinometer tilt (Imu orientation), joint states."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        g = (
+            writer.add_connection("/nfs/gyro/rate", "sensor_msgs/msg/Imu", typestore=TS)
+            if gyro
+            else None
+        )
+        tilt = writer.add_connection("/nfs/inclinometer/tilt", "sensor_msgs/msg/Imu", typestore=TS)
+        joints = writer.add_connection(
+            "/nfs/turntable/joint_states", "sensor_msgs/msg/JointState", typestore=TS
+        )
+        n = rate.size
+        for i, value in enumerate(rate):
+            t = 1_700_000_000 * 10**9 + i * 10_000_000
+            if g is not None:
+                writer.write(g, t, TS.serialize_cdr(_imu(t, float(value), "gyro"), g.msgtype))
+            if i % 10 == 0:
+                roll = np.radians(0.5 + tilt_change_deg * (i > n // 2)) / 2.0
+                msg = _imu(t, float(value), "tilt")
+                msg.orientation = T["geometry_msgs/msg/Quaternion"](
+                    x=float(np.sin(roll)), y=0.0, z=0.0, w=float(np.cos(roll))
+                )
+                writer.write(tilt, t, TS.serialize_cdr(msg, tilt.msgtype))
+                angle = np.radians(turn_deg) * (i > n // 2)
+                js = T["sensor_msgs/msg/JointState"](
+                    header=msg.header, name=["turntable"], position=np.array([angle]),
+                    velocity=np.zeros(1), effort=np.zeros(1),
+                )  # fmt: skip
+                writer.write(joints, t, TS.serialize_cdr(js, joints.msgtype))
+
+
+def test_no_gyro_topic_is_refused_unless_named(
+    tmp_path: Path, rate: np.ndarray, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _write_rig_bag(tmp_path / "bag", rate, gyro=False)
+    code, out, err = run_cli([tmp_path / "bag", "--json"], capsys)
+    assert code == 1 and out == ""
+    assert "no gyro/rate Imu topic" in err and "/nfs/inclinometer/tilt" in err
+    code, out, err = run_cli(
+        [tmp_path / "bag", "--json", "--topic", "/nfs/inclinometer/tilt"], capsys
+    )
+    assert code == 0 and "not a gyro/rate topic" in err
+    assert json.loads(out)["topic"] == "/nfs/inclinometer/tilt"
+
+
+@pytest.mark.parametrize(
+    ("motion", "expected"),
+    [({"turn_deg": 90.0}, "turntable moved 90"), ({"tilt_change_deg": 0.3}, "tilt changed")],
+)
+def test_a_record_that_is_not_static_is_refused(
+    tmp_path: Path,
+    rate: np.ndarray,
+    capsys: pytest.CaptureFixture[str],
+    motion: dict[str, float],
+    expected: str,
+) -> None:
+    _write_rig_bag(
+        tmp_path / "bag",
+        rate,
+        turn_deg=motion.get("turn_deg", 0.0),
+        tilt_change_deg=motion.get("tilt_change_deg", 0.0),
+    )
+    params = tmp_path / "p.yaml"
+    code, out, err = run_cli([tmp_path / "bag", "--write-params", params], capsys)
+    assert code == 1 and out == "" and "not a static record" in err and expected in err
+    assert not params.exists()
+    code, out, err = run_cli([tmp_path / "bag", "--json", "--allow-motion"], capsys)
+    assert code == 0 and "NOT STATIC" in err and expected in err
+    assert json.loads(out)["static"]["static"] is False
+    code, _, err = run_cli([tmp_path / "bag", "--allow-motion", "--write-params", params], capsys)
+    assert code == 1 and "refusing --write-params" in err and not params.exists()
+    # the same bag, still: analysed without a word about motion
+    _write_rig_bag(tmp_path / "still", rate)
+    code, out, err = run_cli([tmp_path / "still", "--json"], capsys)
+    assert code == 0 and err == "" and json.loads(out)["static"] == {"static": True, "reasons": []}
+
+
+def test_a_rate_record_whose_mean_jumps_is_refused(
+    tmp_path: Path, rate: np.ndarray, capsys: pytest.CaptureFixture[str]
+) -> None:
+    quiet = 2e-5 + 1e-5 * np.random.default_rng(4).standard_normal(3000)
+    jumped = quiet.copy()
+    jumped[1700:] += 1e-4  # the axis turned: 20 °/h more Earth rate
+    np.save(tmp_path / "j.npy", jumped)
+    code, _, err = run_cli([tmp_path / "j.npy", "--rate", RATE_HZ], capsys)
+    assert code == 1 and "mean rate jumps" in err and "t = 17" in err
+    np.save(tmp_path / "r.npy", quiet)
+    assert run_cli([tmp_path / "r.npy", "--rate", RATE_HZ], capsys)[0] == 0
+
+
+def test_written_params_are_the_fit_and_say_what_is_a_bound(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """ARW + RRW only: bias instability written as 0, flagged as a bound in file, JSON, plot."""
+    from nfs_ros.bench.allan_records import record, truth
+    from nfs_ros.cli.allan import term_labels
+    from nfs_ros.core import allan
+
+    y = record("arw+rrw", 1 << 17, 10.0, 1)
+    np.save(tmp_path / "r.npy", y)
+    params = tmp_path / "orchestrator.yaml"
+    params.write_text(
+        "orchestrator:\n  ros__parameters:\n    gyro:\n      bias_instability_deg_per_h: 0.05\n"
+    )
+    code, out, err = run_cli(
+        [tmp_path / "r.npy", "--rate", 10, "--json", "--write-params", params], capsys
+    )
+    assert code == 0, err
+    report = json.loads(out)
+    terms = report["fit"]["terms"]
+    assert terms["bias_instability_deg_per_h"]["kind"] == "upper bound"
+    assert terms["rate_random_walk_deg_per_h_per_sqrt_h"]["kind"] == "measured"
+    assert report["noise"]["bias_instability_deg_per_h"]["kind"] == "upper bound"
+    written = report["written_params"]
+    assert written["gyro.bias_instability_deg_per_h"] == 0.0
+    true = truth("arw+rrw", 10.0)
+    k = written["gyro.rate_random_walk_deg_per_h_per_sqrt_h"] * np.radians(1) / 3600 / 60
+    assert k == pytest.approx(true["rate_random_walk"], rel=0.35)
+    text = params.read_text()
+    bi_line = next(line for line in text.splitlines() if "bias_instability" in line)
+    assert "bias_instability_deg_per_h: 0.0  #" in bi_line and "a bound" in bi_line
+    assert "measured" in next(line for line in text.splitlines() if "rate_random" in line)
+    curve = allan.allan_deviation(y, 10.0)
+    labels = term_labels(allan.read_noise_terms(curve))
+    assert "bound" in labels["bias_instability"] and "measured" not in labels["bias_instability"]
+    assert "upper bound" in labels["reading_bias_instability"]
+    assert "measured" in labels["rate_random_walk"] and "measured" in labels["arw"]
