@@ -1,9 +1,14 @@
-"""`./nfs bench allan`: overlapping Allan deviation speed and peak memory vs allantools.
+"""`./nfs bench allan`: Allan deviation vs allantools, and the noise-model fit vs the truth.
 
-Both run on the same array in the same process: octave τ, rate data. Time is wall clock of one
-call (best of ``--repeat``); peak memory is the largest traced allocation above the input during a
-separate call under tracemalloc (numpy reports its buffers to it). Targets (issue 6): at least 2×
-faster than allantools.oadev, peak at most 3× the input array, agreement within 1e-9 relative.
+1. Speed and memory: ours and allantools.oadev on the same array in the same process, octave τ,
+   rate data. Time is wall clock of one call (best of ``--repeat``); peak memory is the largest
+   traced allocation above the input during a separate call under tracemalloc. Targets (issue
+   6): at least 2× faster, peak at most 3× the input array, agreement within 1e-9 relative.
+2. Fit accuracy (issue 10): simulated static records of a few hours of each type (ARW+RRW,
+   ARW+BI, ARW+BI+RRW, quantisation+ARW; ``allan_records``), ``--seeds`` each, fitted as
+   ``./nfs allan`` does. Per type and term: truth, fitted values, worst error, interval
+   coverage. Targets: ARW within 5 %, BI and RRW within 20 % where present; where absent, not
+   detected (written as 0).
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from nfs_ros.bench.allan_records import RECORD_TYPES, record, truth
 from nfs_ros.core import allan
 from nfs_ros.errors import ConfigError
 
@@ -26,6 +32,8 @@ RATE_HZ = 1000.0
 TARGET_SPEEDUP = 2.0
 TARGET_PEAK_RATIO = 3.0
 TARGET_AGREEMENT = 1e-9
+FIT_TARGETS = {"quantization": 0.10, "arw": 0.05, "bias_instability": 0.20,
+               "rate_random_walk": 0.20}  # fmt: skip
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=10_000_000, help="default 1e7 (2.8 h)")
     parser.add_argument("--repeat", type=int, default=3, help="timed calls each (best kept)")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--seeds", type=int, default=3, help="fit records per type (default 3)")
+    parser.add_argument("--hours", type=float, default=4.0, help="fit record length (default 4)")
+    parser.add_argument("--fit-rate", type=float, default=100.0, help="fit records' rate, Hz")
+    parser.add_argument("--skip-speed", action="store_true", help="only the fit accuracy")
 
 
 def gyro_record(n: int, seed: int) -> NDArray[np.float64]:
@@ -71,8 +83,87 @@ def _measure(
     return result, best, peak
 
 
+def fit_accuracy(hours: float, rate_hz: float, seeds: int) -> dict[str, Any]:
+    """Truth vs fit per record type and term (module doc, part 2)."""
+    n = int(hours * 3600.0 * rate_hz)
+    out: dict[str, Any] = {"hours": hours, "rate_hz": rate_hz, "seeds": seeds, "types": {}}
+    for kind in RECORD_TYPES:
+        true = truth(kind, rate_hz)
+        fits = []
+        for seed in range(seeds):
+            curve = allan.allan_deviation(record(kind, n, rate_hz, 1000 + seed), rate_hz)
+            fits.append(allan.fit_noise_model(curve))
+        terms: dict[str, Any] = {}
+        for name in allan.FIT_TERMS:
+            est = [f.estimates[name] for f in fits]
+            t = true[name]
+            row: dict[str, Any] = {
+                "truth": t,
+                "values": [e.value for e in est],
+                "detected": sum(e.detected for e in est),
+                "covered": sum(e.lo <= t <= e.hi for e in est),
+            }
+            if t > 0.0:
+                errors = [e.value / t - 1.0 for e in est]
+                row["worst_error"] = max(errors, key=abs)
+                target = FIT_TARGETS.get(name)
+                row["target"] = target
+                row["met"] = target is None or all(abs(x) <= target for x in errors)
+            else:
+                row["largest_bound"] = max(e.hi for e in est)
+                row["met"] = row["detected"] == 0 and all(e.value == 0.0 for e in est)
+            terms[name] = row
+        out["types"][kind] = terms
+    out["all_met"] = all(r["met"] for t in out["types"].values() for r in t.values())
+    return out
+
+
+_SI_TO_USER = {  # term → (factor from SI, unit)
+    "quantization": (1e6, "µrad"),
+    "arw": (180.0 / math.pi * 60.0, "°/√h"),
+    "bias_instability": (180.0 / math.pi * 3600.0, "°/h"),
+    "rate_random_walk": (180.0 / math.pi * 3600.0 * 60.0, "°/h/√h"),
+    "rate_ramp": (180.0 / math.pi * 3600.0 * 3600.0, "°/h²"),
+}
+
+
+def _print_fit(result: dict[str, Any]) -> None:
+    print(f"\nnoise-model fit vs truth: {result['seeds']} records per type, "
+          f"{result['hours']:g} h at {result['rate_hz']:g} Hz, 68 % intervals")  # fmt: skip
+    print(f"{'record':<17} {'term':<17} {'truth':>10} {'fit (each record)':>30} "
+          f"{'worst err':>9} {'target':>7} {'covered':>8} {'met':>4}")  # fmt: skip
+    for kind, terms in result["types"].items():
+        for name, r in terms.items():
+            scale, unit = _SI_TO_USER[name]
+            values = " ".join(f"{v * scale:.4g}" for v in r["values"])
+            if r["truth"] > 0.0:
+                err = f"{r['worst_error']:+.1%}"
+                target = f"{r['target']:.0%}" if r["target"] is not None else "-"
+            else:
+                err = f"det {r['detected']}"
+                target = "0 det"
+                values += f" (≤{r['largest_bound'] * scale:.2g})"
+            print(f"{kind:<17} {name:<17} {r['truth'] * scale:>10.4g} {values:>30} {err:>9} "
+                  f"{target:>7} {r['covered']:>4}/{len(r['values']):<3} "
+                  f"{'yes' if r['met'] else 'NO':>4}  {unit}")  # fmt: skip
+    print(f"fit targets met: {result['all_met']}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and print a table or JSON."""
+    if args.seeds < 1 or not (args.hours > 0.0 and args.fit_rate > 0.0):
+        raise ConfigError("--seeds must be >= 1, --hours and --fit-rate > 0")
+    fit = fit_accuracy(args.hours, args.fit_rate, args.seeds)
+    if args.skip_speed:
+        if args.json:
+            print(json.dumps({"fit_accuracy": fit}))
+        else:
+            _print_fit(fit)
+        return 0
+    return _speed(args, fit)
+
+
+def _speed(args: argparse.Namespace, fit: dict[str, Any]) -> int:
     if args.samples < 1000 or args.repeat < 1:
         raise ConfigError("--samples must be >= 1000 and --repeat >= 1")
     try:
@@ -123,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
         "peak_at_most_3x_input": ours_peak / y.nbytes <= TARGET_PEAK_RATIO,
         "agreement_1e-9": rel <= TARGET_AGREEMENT,
     }
+    result["fit_accuracy"] = fit
     if args.json:
         print(json.dumps(result))
         return 0
@@ -135,4 +227,5 @@ def run(args: argparse.Namespace) -> int:
           f"max relative difference {rel:.2e} (target ≤ {TARGET_AGREEMENT:g}), "
           f"with EDF + noise id {full_time:.3f} s")  # fmt: skip
     print("targets met: " + ", ".join(f"{k} {v}" for k, v in result["targets_met"].items()))
+    _print_fit(fit)
     return 0

@@ -3,16 +3,17 @@
 The file goes through ruamel.yaml's round-trip loader and dumper, so comments, key order, quotes
 and layout survive; a value is replaced where it stands. A file that does not parse, or that
 holds a key twice, is refused before anything is written. The result is read back twice before
-it replaces the file: by ruamel (nothing but the written keys changed) and by the loader the
-orchestrator itself uses (``core.config.load_params_file``: the node will see the new values).
+it replaces the file: by ruamel (nothing but the written keys changed) and by the check the
+bringup runs before it hands the file to rcl (``params.files.check_files``: the node will get
+the new values, within their declared ranges).
 
-Node sections recognised (the loader's rule): ``/**`` and any key whose last path segment is the
-node name (``orchestrator``, ``/nfs/orchestrator``, ``/**/orchestrator``). Node-specific values
-override ``/**`` ones in this project's loader, while rcl applies matching sections in file
-order; so a key is replaced in every such section that sets it (no stale value can shadow the
-new one), and a key set nowhere is added to the last node-specific section (or ``/**``),
+Node sections recognised (rclpy's rule, ``params.files.name_matches``): ``/**`` and every key
+that matches the orchestrator's name ``/nfs/orchestrator`` (``/**/orchestrator``,
+``/nfs/orchestrator``, ``/*/orchestrator``; a bare ``orchestrator:`` means ``/orchestrator`` and
+does not apply). A key is replaced in every such section that sets it (no stale value can
+shadow the new one), and a key set nowhere is added to the last node-specific section (or ``/**``),
 nested (``gyro: key:``) or dotted (``gyro.key:``) as the section already writes that group; a
-file without any section for the node gets a ``/**/<node>`` section.
+file without any section for the node gets a ``/**/orchestrator`` section.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ from typing import Any
 
 from nfs_ros.errors import ConfigError
 
-NODE_NAME = "orchestrator"
-NEW_SECTION = "/**/" + NODE_NAME  # what a file without the node's section gets
+NODE_FQN = "/nfs/orchestrator"  # the orchestrator as the bringup and the launch file start it
+NEW_SECTION = "/**/orchestrator"  # what a file without a section for the node gets
 WILDCARD = "/**"
 PARAMS_KEY = "ros__parameters"
 
@@ -88,15 +89,17 @@ def _load(yaml: Any, text: str, where: str) -> Any:
         raise ConfigError(f"{where}: cannot parse as YAML: {first}") from None
 
 
-def _sections(data: Mapping[Any, Any], node: str, where: str) -> tuple[list[Any], Any]:
-    """(node-specific section keys in file order, the ``/**`` key or None)."""
+def _sections(data: Mapping[Any, Any], fqn: str, where: str) -> tuple[list[Any], Any]:
+    """(node-specific section keys that apply to ``fqn``, in file order; the ``/**`` key)."""
+    from nfs_ros.params.files import name_matches
+
     specific = []
     wildcard = None
     for key in data:
         text = str(key)
         if text == WILDCARD:
             wildcard = key
-        elif text.rstrip("/").split("/")[-1] == node:
+        elif name_matches(text, fqn):
             specific.append(key)
         else:
             continue
@@ -189,7 +192,7 @@ def update_parameters(
     note: str = "from ./nfs allan",
     *,
     comments: Mapping[str, str] | None = None,
-    node: str = NODE_NAME,
+    node: str = NODE_FQN,
 ) -> str:
     """Set ``<node>.ros__parameters.<group>.<key>`` for each value, creating what is missing.
 
@@ -200,7 +203,7 @@ def update_parameters(
         note: end-of-line comment on keys that are added.
         comments: key → end-of-line comment to put on that key (added or replaced), e.g. the
             value's confidence interval; keys without one keep their comment.
-        node: node name of the sections to edit.
+        node: fully qualified name of the node whose sections are edited.
 
     Returns:
         The section key(s) edited, comma separated.
@@ -209,8 +212,6 @@ def update_parameters(
         ConfigError: the file does not parse, holds a duplicate key, is not a ROS parameter
             file, or cannot be written; or the result does not read back as intended.
     """
-    from nfs_ros.core.config import load_params_file
-
     where = str(path)
     try:
         text = path.read_text() if path.exists() else ""
@@ -255,7 +256,7 @@ def update_parameters(
     out = io.StringIO()
     yaml.dump(data, out)
     new_text = out.getvalue()
-    _check(new_text, before, group, values, node, where, load_params_file)
+    _check(new_text, before, group, values, node, where)
     tmp = path.with_name(path.name + ".tmp")
     try:
         tmp.write_text(new_text)
@@ -275,7 +276,6 @@ def _check(
     values: Mapping[str, float],
     node: str,
     where: str,
-    loader: Any,
 ) -> None:
     """Read the new text back: only the written keys changed, and the node sees the values."""
     after = _plain(_load(_yaml(), new_text, where + " (as written)"))
@@ -299,10 +299,14 @@ def _check(
         raise ConfigError(f"{where}: writing would change other keys; file left as it was")
     import tempfile
 
+    from nfs_ros.params.files import check_files
+    from nfs_ros.params.specs import NODE_PARAMS
+
     with tempfile.TemporaryDirectory() as tmp:
-        probe = Path(tmp) / "check.yaml"
+        probe = Path(tmp) / Path(where).name
         probe.write_text(new_text)
-        seen = loader(probe, node)
+        checked = check_files([probe], {node: NODE_PARAMS["orchestrator"]})
+    seen = checked.values[node]
     for key, value in values.items():
         got = seen.get(f"{group}.{key}")
         if not isinstance(got, float) or not _same(got, float(value)):

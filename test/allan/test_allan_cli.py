@@ -165,7 +165,7 @@ def test_write_params_keeps_other_keys_and_comments(
     params = tmp_path / "orchestrator.yaml"
     params.write_text(
         "# orchestrator parameters\n"
-        "orchestrator:\n"
+        "/**/orchestrator:\n"
         "  ros__parameters:\n"
         "    latitude_deg: 47.5  # site latitude\n"
         "    gyro:\n"
@@ -185,7 +185,7 @@ def test_write_params_keeps_other_keys_and_comments(
     text = params.read_text()
     assert "# site latitude" in text and "# datasheet" in text  # the written line: the fit
     data = yaml.safe_load(text)
-    ros = data["orchestrator"]["ros__parameters"]
+    ros = data["/**/orchestrator"]["ros__parameters"]
     assert ros["latitude_deg"] == 47.5 and ros["scheme"] == "four_position"
     assert data["other_node"] == {"ros__parameters": {"x": 1}}
     assert ros["gyro"]["scale_factor_error_ppm"] == 100.0
@@ -317,7 +317,8 @@ def test_written_params_are_the_fit_and_say_what_is_a_bound(
     np.save(tmp_path / "r.npy", y)
     params = tmp_path / "orchestrator.yaml"
     params.write_text(
-        "orchestrator:\n  ros__parameters:\n    gyro:\n      bias_instability_deg_per_h: 0.05\n"
+        "/**/orchestrator:\n  ros__parameters:\n    gyro:\n"
+        "      bias_instability_deg_per_h: 0.05\n"
     )
     code, out, err = run_cli(
         [tmp_path / "r.npy", "--rate", 10, "--json", "--write-params", params], capsys

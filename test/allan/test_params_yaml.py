@@ -12,6 +12,7 @@ import yaml
 from nfs_ros.cli.params_yaml import format_value, update_parameters
 from nfs_ros.core.config import load_orchestrator_params, load_params_file
 from nfs_ros.errors import ConfigError
+from nfs_ros.params.files import load_orchestrator_config
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "config" / "orchestrator.yaml"
@@ -43,7 +44,7 @@ def test_shipped_config_keeps_every_comment_and_line(tmp_path: Path) -> None:
     assert gyro["arw_deg_per_sqrt_h"] == 0.0123456 and gyro["bias_instability_deg_per_h"] == 0.0
 
 
-@pytest.mark.parametrize("section", ["orchestrator", "/**/orchestrator", "/nfs/orchestrator"])
+@pytest.mark.parametrize("section", ["/*/orchestrator", "/**/orchestrator", "/nfs/orchestrator"])
 def test_namespaced_sections_are_edited_in_place(tmp_path: Path, section: str) -> None:
     params = tmp_path / "p.yaml"
     params.write_text(
@@ -71,6 +72,7 @@ def test_namespaced_sections_are_edited_in_place(tmp_path: Path, section: str) -
     assert after.count("arw_deg_per_sqrt_h") == 1
     seen = load_params_file(params, "orchestrator")
     assert seen["gyro.arw_deg_per_sqrt_h"] == 0.0123456 and seen["latitude_deg"] == 47.5
+    assert load_orchestrator_config(params).latitude_deg == 47.5  # what replay and the node get
 
 
 def test_wildcard_and_node_sections(tmp_path: Path) -> None:
@@ -99,6 +101,18 @@ def test_wildcard_and_node_sections(tmp_path: Path) -> None:
     assert seen["gyro.bias_instability_deg_per_h"] == 0.0
 
 
+def test_a_bare_node_name_is_not_the_namespaced_node(tmp_path: Path) -> None:
+    """rcl applies 'orchestrator:' to /orchestrator only: the node in /nfs gets its own section."""
+    params = tmp_path / "p.yaml"
+    params.write_text(
+        "orchestrator:\n  ros__parameters:\n    gyro:\n      arw_deg_per_sqrt_h: 0.5\n"
+    )
+    update_parameters(params, "gyro", VALUES)
+    data = yaml.safe_load(params.read_text())
+    assert data["orchestrator"]["ros__parameters"]["gyro"] == {"arw_deg_per_sqrt_h": 0.5}
+    assert data["/**/orchestrator"]["ros__parameters"]["gyro"] == VALUES
+
+
 def test_wildcard_only_and_new_file(tmp_path: Path) -> None:
     shared = tmp_path / "shared.yaml"
     shared.write_text("/**:\n  ros__parameters:\n    use_sim_time: false\n")
@@ -122,9 +136,10 @@ def test_wildcard_only_and_new_file(tmp_path: Path) -> None:
     [
         ("orchestrator:\n  ros__parameters:\n    gyro: {a: 1\n", "cannot parse"),
         ("orchestrator:\n  ros__parameters:\n    x: 1\n    x: 2\n", "duplicate key"),
-        ("orchestrator:\n  ros__parameters:\n    gyro: 3\n", "not a mapping"),
+        ("/**/orchestrator:\n  ros__parameters:\n    gyro: 3\n", "not a mapping"),
         ("- a\n- b\n", "not a ROS parameter file"),
-        ("orchestrator:\n  other: 1\n", "no ros__parameters"),
+        ("/nfs/orchestrator:\n  other: 1\n", "no ros__parameters"),
+        ("orchestrator:\n  other: 1\n", "ros__parameters"),  # the bringup's check refuses it
     ],
 )
 def test_bad_files_are_refused_untouched(tmp_path: Path, text: str, message: str) -> None:
