@@ -1,7 +1,7 @@
 """Simulated static gyro records with known noise terms, for `./nfs bench allan` and test/allan.
 
-Drawn from the project's gyro simulator (the physics world's once it lands, nfs_ros.sim.physics;
-before that nfs_ros.core.simulator: same names and signature). Units SI: N rad/√s, B rad/s,
+Drawn from the physics world's gyro (nfs_ros.sim.physics: its noise generator, output stage and
+quantiser; no noise is made here). Units SI: N rad/√s, B rad/s,
 K rad/s/√s, Q rad (IEEE 952: σ² = 3Q²/τ² + N²/τ + 0.664²B² + K²τ/3).
 """
 
@@ -12,13 +12,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-try:
-    from nfs_ros.sim.physics import GyroSimConfig, simulate_static_gyro
-except ImportError:  # the physics world has not landed yet
-    from nfs_ros.core.simulator import (  # type: ignore[no-redef,unused-ignore]
-        GyroSimConfig,
-        simulate_static_gyro,
-    )
+from nfs_ros.sim.physics import GyroSimConfig, simulate_static_gyro
 
 DEG = math.pi / 180.0
 ARW = 0.02 * DEG / 60.0  # 0.02 °/√h: Allan 1.2 °/h at 1 s
