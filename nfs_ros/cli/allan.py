@@ -163,7 +163,7 @@ def _rate_motion(rate: NDArray[np.float64], rate_hz: float) -> tuple[str, ...]:
         return ()
     big = max(steps, key=lambda st: abs(st.size))
     return (
-        f"the mean rate jumps {len(steps)} times (largest "
+        f"the mean rate jumps ({len(steps)} step{'' if len(steps) == 1 else 's'}, largest "
         f"{rad_per_s_to_deg_per_h(big.size):+.3g} °/h at t = {big.time:.1f} s, "
         f"{big.score:.0f} robust σ)",
     )
