@@ -24,7 +24,7 @@ def test_launch_argv_gives_one_orchestrator_whose_streams_remap(ros_context: Any
     rename every node of the process. One node, and topic remaps reach its stream inputs."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.node import Node
+    from rclpy.node import Node, NodeNameNonExistentError
 
     from nfs_ros.nodes.orchestrator import Orchestrator
 
@@ -39,7 +39,10 @@ def test_launch_argv_gives_one_orchestrator_whose_streams_remap(ros_context: Any
         assert orchestrator.start()
 
         def topics() -> set[str]:
-            by_node = probe.get_subscriber_names_and_types_by_node("orchestrator", "/nfs_argv")
+            try:
+                by_node = probe.get_subscriber_names_and_types_by_node("orchestrator", "/nfs_argv")
+            except NodeNameNonExistentError:  # not discovered yet
+                return set()
             return {name for name, _ in by_node}
 
         # another participant: discovery may take a while on a loaded machine
