@@ -7,7 +7,9 @@
   sequence-gap counter adds what the device -> driver link lost. CPU and peak RSS are the
   orchestrator process's own.
 - replay: `nfs_ros.bench.system_replay.bench_replay` (replay vs a plain rosbags loop).
-- overhead: each scheme in the simulated system: (duration - planned dwell) / planned dwell.
+- overhead: each scheme in the simulated system (stage 90°/s, ringing after each stop): (duration -
+  planned dwell) / planned dwell, split into motion, settling (measured from the bag: where each
+  dwell starts counting after its stop) and the rest.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 from nfs_ros.core.schemes import plan
 from nfs_ros.core.types import SCHEMES
 
-TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 3.0, "overhead": 0.15}
+TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 3.0, "overhead": 0.10}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -227,8 +229,11 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
     rows = []
     with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
         context = init_context(int(domain))
+        # stream_timeout 5 s: on this shared 2-core machine a stream stalls for 2 s at times
         system = NorthFinderSystem(
-            SystemOptions(sim=True, overrides={"orchestrator": {"bag_dir": tmp}}),
+            SystemOptions(
+                sim=True, overrides={"orchestrator": {"bag_dir": tmp, "stream_timeout": 5.0}}
+            ),
             context=context,
         )
         try:
@@ -253,8 +258,9 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
                     row["error"] = answer.message if answer is not None else "no answer"
                 else:
                     fix = answer.fix
-                    moving = _motion_time(Path(answer.message.rsplit("; bag ", 1)[1]))
-                    settling = config.settle_time * len(fix.positions)
+                    bag = Path(answer.message.rsplit("; bag ", 1)[1])
+                    moving = _motion_time(bag)
+                    settling = _settle_time(bag, config)
                     row.update(
                         planned_dwell_s=planned,
                         measured_dwell_s=fix.measuring_time,
@@ -263,7 +269,8 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
                         target_overhead=TARGETS["overhead"],
                         positions=len(fix.positions),
                         # where the time beyond the dwells goes: turntable motion and settling
-                        # are physics and parameters; the rest is the orchestration itself
+                        # (measured: the settle test decides) are physics; the rest is the
+                        # orchestration itself (incl. dwells that run past their plan)
                         motion_s=moving,
                         settle_s=settling,
                         orchestration_s=fix.duration - planned - moving - settling,
@@ -286,6 +293,28 @@ def _motion_time(bag: Path) -> float:
     stamps, angles = joints.stamp[order], joints.position[order]
     moving = np.abs(np.diff(angles)) > 1e-6
     return float(np.sum(np.diff(stamps)[moving]))
+
+
+def _settle_time(bag: Path, config: Any) -> float:
+    """Seconds between each stop (its segment's first joint state) and where its dwell counts,
+    from the fix's own bag through the segmenter (the settle test decides, as live)."""
+    from nfs_ros.bag.reader import read_bag
+    from nfs_ros.bag.replay import find_dwells
+
+    contents = read_bag(bag)
+    segmenter, _ = find_dwells(contents, config)
+    joints = next(iter(contents.joints.values()))
+    order = np.argsort(joints.stamp)
+    stamps, angles = joints.stamp[order], joints.position[order]
+    total = 0.0
+    for dwell in segmenter.dwells:
+        # the stop: the first joint state of the stationary run that holds the dwell's start
+        at = int(np.searchsorted(stamps, dwell.t_start, side="right")) - 1
+        start = at
+        while start > 0 and abs(angles[start - 1] - angles[at]) <= 1e-5:
+            start -= 1
+        total += max(0.0, dwell.t_start - float(stamps[start]))
+    return total
 
 
 def _planned_dwell(scheme: str, dwell: float, config: Any) -> float:
