@@ -29,6 +29,7 @@ from nfs_ros.nodes.convert import RateMessage
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.protocols import kvh
 from nfs_ros.protocols.sample_clock import (
+    NO_STAMP,
     SampleClock,
     SampleClockConfig,
     WallClockMap,
@@ -190,7 +191,7 @@ class GyroDriver(SerialDriverNode):
                 if not math.isfinite(rate):
                     self.invalid_frames += 1
                     continue
-                if msg is not None:
+                if msg is not None and stamp != NO_STAMP:
                     pub.publish(msg.fill(rate, stamp))
                     published += 1
         except self.PUBLISH_ERRORS as exc:

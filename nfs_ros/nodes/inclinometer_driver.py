@@ -24,6 +24,7 @@ from nfs_ros.nodes.convert import imu_from_tilt
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.protocols import jewell
 from nfs_ros.protocols.sample_clock import (
+    NO_STAMP,
     SampleClock,
     SampleClockConfig,
     WallClockMap,
@@ -149,7 +150,7 @@ class InclinometerDriver(SerialDriverNode):
                 self.bad_reports += 1
                 self.get_logger().warning(f"dropped report: {exc}", throttle_duration_sec=5.0)
                 continue
-            if self.active and self._pub is not None:
+            if self.active and self._pub is not None and stamp != NO_STAMP:
                 tilt = imu_from_tilt(
                     roll, pitch, cfg.tilt_variance, cfg.tilt_variance, stamp, cfg.frame_id
                 )

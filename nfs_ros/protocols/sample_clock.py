@@ -69,6 +69,8 @@ class SampleClockConfig:
             raise ValueError("sample clock window_s and reanchor_s must be > 0")
 
 
+#: The stamp of a sample that must not be published (see SampleClock.stamp).
+NO_STAMP = -1
 #: Stages: acquire the phase (one window), then the period (one window), then track.
 _PHASE, _PERIOD, _TRACKING = 0, 1, 2
 #: Windows in a row with every arrival late by more than reanchor_s before the clock steps ahead.
@@ -87,6 +89,8 @@ class SampleClock:
         gaps: times the index skipped (frames lost on the link or flagged by the device).
         lost: frames those gaps span.
         reanchors: phase steps after acquisition (outages, a device that restarted, ...).
+        overlapped: samples given NO_STAMP: after a phase step back their stamps would not
+            have been after ones already handed out.
         offset_ns: the last window's earliest residual (arrival − stamp): the phase error.
     """
 
@@ -98,6 +102,7 @@ class SampleClock:
         self.lost = 0
         self.reanchors = 0
         self.offset_ns = 0.0
+        self.overlapped = 0
         self._last_out = -(2**62)  # the last stamp handed out (kept across resets)
         self.reset()
 
@@ -127,7 +132,8 @@ class SampleClock:
             arrival_ns: when the chunk's last byte arrived (a monotonic clock).
 
         Returns:
-            One stamp per frame, increasing; a gap where the counter skipped.
+            One stamp per frame, increasing; a gap where the counter skipped; NO_STAMP (not to
+            be published) for a frame that would not come after the stamps already handed out.
         """
         n = counters if isinstance(counters, int) else len(counters)
         if n <= 0:
@@ -152,9 +158,7 @@ class SampleClock:
                 self.gaps += 1
                 self.lost += s - 1
             self._t += s * (self._period + self._slew)
-            # never backwards, even across a phase step back (a re-anchor after a fault)
-            self._last_out = max(self._base_ns + round(self._t), self._last_out + 1)
-            out.append(self._last_out)
+            out.append(self._hand_out(self._base_ns + round(self._t)))
         self._track(residual, sum(steps))
         return out
 
@@ -173,11 +177,18 @@ class SampleClock:
         remaining = sum(steps_after)
         out = []
         for s in steps_after:
-            t = self._base_ns + round(self._t - remaining * self._period)
-            self._last_out = max(t, self._last_out + 1)
-            out.append(self._last_out)
+            out.append(self._hand_out(self._base_ns + round(self._t - remaining * self._period)))
             remaining -= s
         return out
+
+    def _hand_out(self, stamp: int) -> int:
+        """``stamp``, or NO_STAMP when it is not after the last one handed out (after a phase
+        step back: those samples overlap stamps already given; dropped, never squeezed)."""
+        if stamp <= self._last_out:
+            self.overlapped += 1
+            return NO_STAMP
+        self._last_out = stamp
+        return stamp
 
     def _steps(self, counters: Sequence[int] | int, arrival_ns: int) -> list[int]:
         """Index increments of every frame of the chunk (each >= 1)."""
@@ -286,7 +297,7 @@ class WallClockMap:
     def to_wall(self, mono_ns: Sequence[int]) -> list[int]:
         """``mono_ns`` on the wall clock (call observe() first)."""
         offset = self._offset or 0
-        return [t + offset for t in mono_ns]
+        return [t + offset if t != NO_STAMP else NO_STAMP for t in mono_ns]
 
 
 def clock_values(clock: SampleClock | None, wall: WallClockMap) -> dict[str, object]:
@@ -299,5 +310,6 @@ def clock_values(clock: SampleClock | None, wall: WallClockMap) -> dict[str, obj
         "clock_offset_us": round(clock.offset_ns / 1e3, 1),
         "clock_drift_ppm": round(clock.drift_ppm, 2),
         "clock_reanchors": clock.reanchors,
+        "stamp_overlap_dropped": clock.overlapped,
         "wall_clock_steps": wall.steps,
     }

@@ -87,10 +87,12 @@ def test_stamps_are_evenly_spaced_and_a_dropped_frame_leaves_a_gap(
         steps = [b - a for a, b in itertools.pairwise(stamps[start - 200 :])]
         period = sorted(steps)[len(steps) // 2]
         assert period == pytest.approx(4e6, rel=1e-3)  # the configured 250 Hz
-        gaps = [s for s in steps if s > 1.5 * period]
-        assert len(gaps) == 1 and gaps[0] == pytest.approx(2 * period, abs=2_000)
-        singles = [s for s in steps if s <= 1.5 * period]
-        assert max(singles) - min(singles) < 2_000  # evenly spaced (arrivals jitter by ms)
+        # every spacing a whole number of periods to the µs (arrivals jitter by ms): a sample
+        # lost anywhere (the dropped frame; under load also one lost after the driver) is a gap
+        for step in steps:
+            assert step == pytest.approx(round(step / period) * period, abs=2_000)
+        assert any(round(step / period) >= 2 for step in steps)
+        # the driver saw exactly the one dropped frame in the device's counter
         assert driver.diagnostic_values()["stamp_gaps"] == gaps_before + 1
     finally:
         driver.destroy_node()

@@ -8,7 +8,12 @@ from collections.abc import Iterable
 
 import pytest
 
-from nfs_ros.protocols.sample_clock import SampleClock, SampleClockConfig, WallClockMap
+from nfs_ros.protocols.sample_clock import (
+    NO_STAMP,
+    SampleClock,
+    SampleClockConfig,
+    WallClockMap,
+)
 
 RATE = 1000
 PERIOD_NS = 1e9 / RATE * (1 + 60e-6)  # the device's crystal runs 60 ppm slow
@@ -101,6 +106,11 @@ def test_a_device_that_restarts_its_counter_makes_the_clock_reanchor() -> None:
     after = [(6000 + k, restart + k * PERIOD_NS, k % 128) for k in range(15_000)]
     stamps = _stream(clock, before + after)
     assert clock.reanchors == 1
+    given = [stamps[k] for k in sorted(stamps) if stamps[k] != NO_STAMP]
+    assert all(b > a for a, b in itertools.pairwise(given))
+    assert min(b - a for a, b in itertools.pairwise(given)) > 0.5 * PERIOD_NS  # none
+    # squeezed together: what overlaps the stamps already given is dropped (and counted)
+    assert clock.overlapped == sum(1 for v in stamps.values() if v == NO_STAMP)
     late = [stamps[k] - t for k, t, _ in after[12_000:]]  # slewed (<= 100 ppm) or stepped
     assert min(late) > LATENCY_NS - 50_000 and max(late) < LATENCY_NS + 150_000
 
