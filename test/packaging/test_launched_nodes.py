@@ -120,14 +120,11 @@ def test_launch_command_lines_give_each_node_its_name_and_parameters(
             autostart, frame = get(f"/nfs/{name}", "autostart", "frame_id")
             assert autostart.type == ParameterType.PARAMETER_BOOL and not autostart.bool_value
             assert frame.string_value.startswith("nfs_")  # from its own file
+        for name in (*DRIVERS, "orchestrator"):  # autostart:=false: a lifecycle manager's
             state = _call(probe, executor, GetState, f"/nfs/{name}/get_state", GetState.Request())
-            assert state.current_state.label == "unconfigured"  # autostart:=false: a manager's
+            assert state.current_state.label == "unconfigured", name
         ours = sorted(name for name in names if name.startswith("/nfs/"))
-        if len(ours) != len(set(ours)) and ours.count("/nfs/orchestrator") == 2:
-            # the intake node is renamed by the orchestrator process's `-r __node:=`: the
-            # orchestrator's own fix (issue 9), not the launch file's
-            pytest.xfail(f"orchestrator_intake renamed by -r __node:=orchestrator: {ours}")
-        assert len(ours) == len(set(ours)), f"duplicate node names: {ours}"
+        assert len(ours) == len(set(ours)), f"duplicate node names: {ours}"  # -r __node:= too
     finally:
         executor.shutdown()
         probe.destroy_node()
