@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import Harness, angle_error_deg
+from system_harness import Harness, angle_error_deg
 
 pytestmark = pytest.mark.system
 

@@ -8,7 +8,7 @@ import time
 from typing import Any
 
 import pytest
-from conftest import Harness, wait_until
+from system_harness import Harness, wait_until
 
 from nfs_ros.sim.physics import BaseTilt
 

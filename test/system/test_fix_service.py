@@ -6,7 +6,7 @@ import math
 from typing import Any
 
 import pytest
-from conftest import Harness, angle_error_deg, wait_until
+from system_harness import Harness, angle_error_deg, wait_until
 
 pytestmark = pytest.mark.system
 
@@ -47,9 +47,9 @@ def test_service_fix_is_correct_published_recorded_and_replays_exactly(harness: 
 
 
 def test_action_gives_feedback_and_a_fix(harness: Harness) -> None:
-    from conftest import wait_future
     from nfs_interfaces.action import FindNorth
     from rclpy.action import ActionClient
+    from system_harness import wait_future
 
     client = ActionClient(harness.client, FindNorth, "find_north")
     assert client.wait_for_server(timeout_sec=10.0)
@@ -76,9 +76,9 @@ def test_action_gives_feedback_and_a_fix(harness: Harness) -> None:
 
 
 def test_cancel_stops_returns_home_publishes_nothing(harness: Harness) -> None:
-    from conftest import wait_future
     from nfs_interfaces.action import FindNorth
     from rclpy.action import ActionClient
+    from system_harness import wait_future
 
     client = ActionClient(harness.client, FindNorth, "find_north")
     assert client.wait_for_server(timeout_sec=10.0)

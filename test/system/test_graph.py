@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import ORCHESTRATOR, SIM, angle_error_deg, wait_future, wait_until
+from system_harness import ORCHESTRATOR, SIM, angle_error_deg, wait_future, wait_until
 
 pytestmark = pytest.mark.system
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import angle_error_deg, wait_future
+from system_harness import angle_error_deg, wait_future
 
 pytestmark = pytest.mark.system
 
