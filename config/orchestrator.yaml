@@ -30,6 +30,10 @@
     stationary_tolerance_deg: 0.001
     # timeout of one turntable move, s (range 0.1 to 3600)
     rotate_timeout: 60.0
+    # longest a fix may take, s (a longer plan is refused, a longer run aborted) (range 10 to 86400)
+    max_fix_time: 3600.0
+    # a request before every required stream was seen waits this long for them, s (range 0 to 600)
+    startup_wait: 20.0
     # a stream silent this long fails the fix, s (range 0.01 to 60)
     stream_timeout: 2.0
     # observe instead of drive: a fix from whatever dwells the streams show (bag playback)

@@ -17,7 +17,13 @@ from nfs_ros.bench.processes import FAST_SIM, wait_until
 class InProcessSystem:
     """Drivers, turntable, orchestrator and the simulated rig on a private domain."""
 
-    def __init__(self, domain_id: int, workdir: Path) -> None:
+    def __init__(
+        self,
+        domain_id: int,
+        workdir: Path,
+        extra: dict[str, dict[str, Any]] | None = None,
+    ) -> None:
+        """Nodes and rig with FAST_SIM's parameters, updated per node from ``extra``."""
         import rclpy
         from rclpy.context import Context
 
@@ -28,6 +34,8 @@ class InProcessSystem:
         overrides = {key: dict(values) for key, values in FAST_SIM.items()}
         overrides["sim"] = overrides.pop("/**")
         overrides["orchestrator"]["bag_dir"] = str(workdir / "bags")
+        for key, values in (extra or {}).items():
+            overrides.setdefault(key, {}).update(values)
         self.system: Any = NorthFinderSystem(
             SystemOptions(sim=True, overrides=overrides), context=self.context
         )

@@ -140,6 +140,20 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         1.0,
     ),
     ParamSpec("rotate_timeout", 60.0, "timeout of one turntable move, s", 0.1, 3600.0),
+    ParamSpec(
+        "max_fix_time",
+        3600.0,
+        "longest a fix may take, s (a longer plan is refused, a longer run aborted)",
+        10.0,
+        86400.0,
+    ),
+    ParamSpec(
+        "startup_wait",
+        20.0,
+        "a request before every required stream was seen waits this long for them, s",
+        0.0,
+        600.0,
+    ),
     # -- guards
     # 2 s: a loaded 2-core machine was seen to stall a whole in-process bringup for over 1 s
     ParamSpec("stream_timeout", 2.0, "a stream silent this long fails the fix, s", 0.01, 60.0),
@@ -238,6 +252,8 @@ class OrchestratorConfig:
     min_dwell: float
     stationary_tolerance_deg: float
     rotate_timeout: float
+    max_fix_time: float
+    startup_wait: float
     stream_timeout: float
     expected_rate_hz: float
     tilt_required: bool

@@ -35,9 +35,9 @@ from rclpy.parameter import Parameter
 from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig, ParamSpec
 from nfs_ros.errors import ConfigError, FixAbortedError
 from nfs_ros.orchestration.diagnostics import north_finder_status
-from nfs_ros.orchestration.guards import check_streams
+from nfs_ros.orchestration.guards import check_streams, never_received
 from nfs_ros.orchestration.outputs import FixOutputs
-from nfs_ros.orchestration.ports import Feedback
+from nfs_ros.orchestration.ports import Feedback, Phase
 from nfs_ros.orchestration.recording import close_recorder, open_recorder
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun
@@ -135,6 +135,7 @@ class Orchestrator(LifecycleNode):
         ticker = Ticker(self, group)
         streams = StreamInputs(self, ticker.tick, navsat_topic=self.config.navsat_topic)
         outputs = FixOutputs(self, group)
+        outputs.report(Phase.WAITING)  # until every required stream was seen
         turntable = RotateClient(self, group, ticker, streams.latest_joint_angle)
         self._endpoints = _Endpoints(
             streams=streams,
@@ -340,6 +341,11 @@ class Orchestrator(LifecycleNode):
         parts = self._configured()
         streams, outputs = parts.streams, parts.outputs
         try:
+            needs_navsat = not (use_latitude or config.latitude is not None)
+            if not config.passive:  # a bringup's first request: the streams are starting
+                await parts.sequence.wait_ready(
+                    config, needs_navsat=needs_navsat, feedback=feedback, cancelled=cancelled
+                )
             request = validate_request(
                 scheme, dwell_time, use_latitude, latitude, config, streams.navsat_latitude()
             )
@@ -379,6 +385,10 @@ class Orchestrator(LifecycleNode):
         if parts is None:
             return
         outputs = parts.outputs
+        missing = never_received(parts.streams, self.config)
+        if not self._busy and outputs.phase in (Phase.IDLE, Phase.WAITING):
+            # idle means ready: every required stream seen (status says so, not only logs)
+            outputs.report(Phase.WAITING if missing else Phase.IDLE)
         array = DiagnosticArray()
         array.status = [
             north_finder_status(
@@ -389,6 +399,7 @@ class Orchestrator(LifecycleNode):
                 outputs.fixes_failed,
                 parts.streams.all_stats,
                 outputs.last_fix,
+                missing,
             )
         ]
         array.header.stamp = self.get_clock().now().to_msg()

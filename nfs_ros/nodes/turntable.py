@@ -8,7 +8,11 @@ sends ``move abs``, and watches the polled state until the encoder angle is with
 while busy for ``stall_timeout`` s (stall), or the timeout passes; in every failure it sends
 ``stop`` and answers success=false with the reason and the encoder angle reached.
 
-The service callback waits for the move in its own callback group: spin this node with a
+``turntable/stop`` (std_srvs/Trigger) sends the stage's ``stop`` at once and ends a move in
+progress (its Rotate call answers success=false, "stopped on request"): a cancelled fix does not
+wait for the move to finish.
+
+The service callbacks wait in their own callback groups: spin this node with a
 MultiThreadedExecutor (run_node does).
 """
 
@@ -25,6 +29,7 @@ from nfs_interfaces.srv import Rotate
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from nfs_ros.errors import ConfigError, DeviceError, ProtocolError, TransportError
 from nfs_ros.nodes.convert import joint_state
@@ -145,7 +150,10 @@ class Turntable(SerialDriverNode):
         self._poll_thread: threading.Thread | None = None
         self._poll_stop = threading.Event()
         self._srv: Any = None
+        self._stop_srv: Any = None
         self._group = MutuallyExclusiveCallbackGroup()
+        self._stop_group = MutuallyExclusiveCallbackGroup()  # answers while a move is watched
+        self._stop_requested = threading.Event()
         self.polls = 0
         self.poll_failures = 0
         self.moves = 0
@@ -194,6 +202,9 @@ class Turntable(SerialDriverNode):
         self._srv = self.create_service(
             Rotate, "turntable/rotate", self._rotate, callback_group=self._group
         )
+        self._stop_srv = self.create_service(
+            Trigger, "turntable/stop", self._on_stop, callback_group=self._stop_group
+        )
 
     def destroy_endpoints(self) -> None:
         self._poll_stop.set()
@@ -203,6 +214,9 @@ class Turntable(SerialDriverNode):
         if self._srv is not None:
             self.destroy_service(self._srv)
             self._srv = None
+        if self._stop_srv is not None:
+            self.destroy_service(self._stop_srv)
+            self._stop_srv = None
         super().destroy_endpoints()
 
     def configure_device(self, transport: SerialTransport) -> None:
@@ -327,6 +341,7 @@ class Turntable(SerialDriverNode):
             )
         timeout = req.timeout if req.timeout > 0 else cfg.default_timeout
         self.moves += 1
+        self._stop_requested.clear()
         try:
             reply = self._request(f"move abs {cfg.counts(target)}")
         except DeviceError as exc:
@@ -352,6 +367,13 @@ class Turntable(SerialDriverNode):
                 )
                 st = self._state
             now = time.monotonic()
+            if self._stop_requested.is_set():
+                where = f"{math.degrees(st.angle):.4f} deg" if st else "unknown angle"
+                return self._fail(
+                    resp,
+                    f"stopped on request (turntable/stop) at {where} "
+                    f"(target {math.degrees(target):.4f} deg)",
+                )
             if st is not None and st.seq > seen:
                 seen = st.seq
                 if st.warning in zaber.FAULT_FLAGS:
@@ -391,6 +413,24 @@ class Turntable(SerialDriverNode):
                     f"timeout after {timeout:.2f} s at {where} "
                     f"(target {math.degrees(target):.4f} deg)",
                 )
+
+    def _on_stop(self, _req: Any, resp: Any) -> Any:
+        """`turntable/stop`: the stage's stop now; a move being watched ends."""
+        if self.config is None or not self.active:
+            resp.success, resp.message = False, "turntable is not active"
+            return resp
+        self._stop_requested.set()
+        try:
+            self._request("stop")
+        except DeviceError as exc:
+            resp.success, resp.message = False, f"stop failed: {exc}"
+            return resp
+        with self._state_cond:
+            state = self._state
+        where = f"{math.degrees(state.angle):.3f} deg" if state else "unknown angle"
+        resp.success, resp.message = True, f"stop sent at {where}"
+        self.get_logger().info(f"stop on request at {where}")
+        return resp
 
     def _stop_table(self) -> None:
         try:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from nfs_interfaces.msg import NorthFix
@@ -23,8 +23,10 @@ def north_finder_status(
     fixes_failed: int,
     streams: Mapping[str, StreamStats],
     last_fix: NorthFix | None,
+    not_yet_received: Sequence[str] = (),
 ) -> DiagnosticStatus:
-    """One DiagnosticStatus; advances the streams' rate windows."""
+    """One DiagnosticStatus; advances the streams' rate windows. ``not_yet_received``: the
+    required streams never seen (the orchestrator is not ready for a fix until they are)."""
     now = time.monotonic()
     for stats in streams.values():
         stats.roll_window(now)
@@ -35,10 +37,14 @@ def north_finder_status(
         status.message = f"last fix failed: {last_failure}"
     elif phase in MEASURING:
         status.message = "measuring, do not move"
+    elif not_yet_received:
+        status.message = f"not ready: waiting for {', '.join(not_yet_received)}"
     else:
         status.message = phase.label
+    ready = "no: waiting for " + ", ".join(not_yet_received) if not_yet_received else "yes"
     values = [
         KeyValue(key="state", value=phase.label),
+        KeyValue(key="ready", value=ready),
         KeyValue(key="fixes done", value=str(fixes_done)),
         KeyValue(key="fixes failed", value=str(fixes_failed)),
     ]

@@ -16,13 +16,28 @@ from nfs_ros.orchestration.ports import StreamsPort
 from nfs_ros.orchestration.run import FixRun
 
 
-def check_streams(streams: StreamsPort, config: OrchestratorConfig) -> None:
-    """Every required stream alive within ``stream_timeout``; the gyro near its expected rate."""
-    now = time.monotonic()
+def required_streams(config: OrchestratorConfig) -> list[tuple[str, str]]:
+    """(stream name, topic) of the streams a fix needs."""
     required = [("gyro", "gyro/rate"), ("joint", "turntable/joint_states")]
     if config.tilt_required:
         required.append(("tilt", "inclinometer/tilt"))
-    for key, topic in required:
+    return required
+
+
+def never_received(streams: StreamsPort, config: OrchestratorConfig) -> list[str]:
+    """Topics of the required streams that never delivered a message (still starting)."""
+    now = time.monotonic()
+    return [
+        topic
+        for key, topic in required_streams(config)
+        if math.isinf(streams.stats(key).silent_for(now))
+    ]
+
+
+def check_streams(streams: StreamsPort, config: OrchestratorConfig) -> None:
+    """Every required stream alive within ``stream_timeout``; the gyro near its expected rate."""
+    now = time.monotonic()
+    for key, topic in required_streams(config):
         silent = streams.stats(key).silent_for(now)
         if silent > config.stream_timeout:
             what = "never received" if math.isinf(silent) else f"silent for {silent:.2f} s"
@@ -31,6 +46,14 @@ def check_streams(streams: StreamsPort, config: OrchestratorConfig) -> None:
     gyro_rate = streams.stats("gyro").rate_hz
     if expected > 0 and gyro_rate and gyro_rate < 0.9 * expected:
         raise FixAbortedError(f"gyro/rate at {gyro_rate:.1f} Hz, expected {expected:.1f} Hz")
+
+
+def over_time(run: FixRun) -> str:
+    """Why the run must end now because it took longer than ``max_fix_time``, or ''."""
+    elapsed = time.monotonic() - run.started
+    if elapsed <= run.config.max_fix_time:
+        return ""
+    return f"the fix took {elapsed:.0f} s, beyond max_fix_time {run.config.max_fix_time:g} s"
 
 
 def check_run(
@@ -46,6 +69,12 @@ def check_run(
         raise FixAbortedError("cancelled")
     if run.failure is not None:
         raise FixAbortedError(run.failure)
+    overdue = over_time(run)
+    if overdue:
+        raise FixAbortedError(overdue)
+    stamps = run.segmenter.stamps.refusal()
+    if stamps:
+        raise FixAbortedError(stamps)
     if streams is not None:
         check_streams(streams, run.config)
     limit = math.radians(run.config.tilt_limit_deg)

@@ -24,6 +24,7 @@ class Phase(IntEnum):
     SOLVING = 4
     DONE = 5
     FAILED = 6
+    WAITING = 7  # for the device streams (start-up): idle but not ready, or a request waits
 
     @property
     def label(self) -> str:
@@ -46,11 +47,17 @@ class TurntablePort(Protocol):
         """The latest reported turntable angle (rad), None before the first."""
         ...
 
-    async def rotate_to(self, angle: float, timeout: float) -> float:
+    async def rotate_to(
+        self, angle: float, timeout: float, abort: Callable[[], str] | None = None
+    ) -> float:
         """Move to ``angle`` (rad, absolute); the encoder angle reached.
 
+        ``abort`` is asked while the table moves: a reason ('' = go on) stops the stage at
+        once (its stop command) and ends the move with that reason.
+
         Raises:
-            FixAbortedError: the move failed or did not answer within ``timeout`` (+ margin).
+            FixAbortedError: the move failed, was aborted, or did not answer within
+                ``timeout`` (+ margin).
         """
         ...
 

@@ -14,17 +14,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Protocol
 
+from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve, solve_positions
 from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
 from nfs_ros.core.types import Dwell, Fix
 from nfs_ros.errors import FixAbortedError, NfsError
-from nfs_ros.orchestration.guards import check_run
+from nfs_ros.orchestration.guards import check_run, never_received, over_time
 from nfs_ros.orchestration.ports import Feedback, Phase, StatusPort, StreamsPort, TurntablePort
 from nfs_ros.orchestration.requests import NAVSAT_SOURCE, NO_LATITUDE
 from nfs_ros.orchestration.run import FixRun
 from nfs_ros.orchestration.vehicle import VehicleFix, to_vehicle
 
 FINALIZE_TIMEOUT = 2.0  # s to wait for the samples of the last dwell still in flight
+WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request waits for streams
 HOME_TOLERANCE = 1e-9  # rad: already home, no move
 
 
@@ -104,6 +106,44 @@ class FixSequence:
             self.fail(message, scheme=request.scheme)
         return FixOutcome(success, message, vehicle)
 
+    async def wait_ready(
+        self,
+        config: OrchestratorConfig,
+        *,
+        needs_navsat: bool,
+        feedback: Feedback | None = None,
+        cancelled: Callable[[], bool] = never,
+    ) -> None:
+        """A request that arrives while the device streams are still starting (a required
+        stream, or the NavSatFix its latitude comes from, never received yet) waits for them,
+        ``startup_wait`` at most, reported as WAITING in status and feedback. A stream that
+        was seen and fell silent is a fault for check_streams, never waited for.
+
+        Raises:
+            FixAbortedError: cancelled, or still missing after ``startup_wait``.
+        """
+        deadline = time.monotonic() + config.startup_wait
+        last_feedback = -math.inf
+        while True:
+            missing = [] if config.passive else never_received(self.streams, config)
+            if needs_navsat and self.streams.navsat_latitude() is None:
+                missing.append("NavSatFix 'fix'")
+            if not missing:
+                return
+            if cancelled():
+                raise FixAbortedError("cancelled while waiting for the device streams")
+            if time.monotonic() >= deadline:
+                raise FixAbortedError(
+                    f"{', '.join(missing)} never received (waited startup_wait "
+                    f"{config.startup_wait:g} s)"
+                )
+            self.status.report(Phase.WAITING)
+            now = time.monotonic()
+            if feedback is not None and now - last_feedback >= WAITING_FEEDBACK_PERIOD:
+                feedback(f"waiting for {', '.join(missing)}", 0, 0, 0.0)
+                last_feedback = now
+            await self.streams.tick()
+
     def fail(self, reason: str, *, scheme: str | None = None) -> None:
         """A fix failed (or was refused): log it and report it."""
         self.log.error(f"fix failed: {reason}")
@@ -159,6 +199,8 @@ class FixSequence:
             )
         )
         fix = solve(request.scheme, dwells, latitude=request.latitude, errors=config.error_model())
+        with run.lock:  # the stamps' verdict (nfs_ros/core/stamps.py), as replay applies it
+            fix = run.segmenter.stamps.apply(fix)
         return vehicle_fix(run, fix, dwells, time.monotonic() - first_move)
 
     async def _dwell_at(
@@ -197,7 +239,11 @@ class FixSequence:
             reached = here  # already there (the first position, usually): no move, no settling
             await self.streams.tick()
         else:
-            reached = await self._rotate_to(position.angle, config.rotate_timeout)
+            reached = await self._rotate_to(
+                position.angle,
+                config.rotate_timeout,
+                lambda: "cancelled" if cancelled() else over_time(run),
+            )
         # Wait for the segmenter to see the stationary segment at the angle reached.
         report(Phase.SETTLING)
         while True:
@@ -310,14 +356,16 @@ class FixSequence:
         fix = solve_positions(
             dwells, latitude=latitude, errors=config.error_model(), scheme=scheme
         )
+        with run.lock:
+            fix = run.segmenter.stamps.apply(fix)
         return vehicle_fix(run, fix, dwells, dwells[-1].t_end - dwells[0].t_start)
 
     # -- the turntable --------------------------------------------------------------------------
 
-    async def _rotate_to(self, angle: float, timeout: float) -> float:
+    async def _rotate_to(self, angle: float, timeout: float, abort: Callable[[], str]) -> float:
         if not self.turntable.available():
             raise FixAbortedError("turntable/rotate service not available")
-        return await self.turntable.rotate_to(angle, timeout)
+        return await self.turntable.rotate_to(angle, timeout, abort)
 
     async def go_home(self, timeout: float) -> str:
         """Back to θ = 0 at the end of every run; returns a problem, or ''."""

@@ -1,6 +1,9 @@
-"""The sequence's turntable (a `turntable/rotate` client) and its pace (a 20 Hz tick), for ROS.
+"""The sequence's turntable (`turntable/rotate` and `turntable/stop` clients) and its pace (a
+20 Hz tick), for ROS.
 
-Both are awaited from the sequence coroutine on the node's executor: nothing blocks a thread.
+Both are awaited from the sequence coroutine on the node's executor: nothing blocks a thread. A
+move that must end early (a cancel, ``max_fix_time``) calls `turntable/stop` (std_srvs/Trigger,
+the stage's stop command) at once instead of waiting for the move to finish.
 """
 
 from __future__ import annotations
@@ -14,11 +17,13 @@ from nfs_interfaces.srv import Rotate
 from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
+from std_srvs.srv import Trigger
 
 from nfs_ros.errors import FixAbortedError
 
 TICK_PERIOD = 0.05  # s, how often the sequence looks at its state
 ANSWER_MARGIN = 2.0  # s beyond the move's own timeout before a silent turntable is given up
+STOP_TIMEOUT = 2.0  # s to wait for `turntable/stop` to answer
 
 
 class Ticker:
@@ -55,6 +60,7 @@ class RotateClient:
     ) -> None:
         self._node = node
         self._client = node.create_client(Rotate, "turntable/rotate", callback_group=group)
+        self._stop = node.create_client(Trigger, "turntable/stop", callback_group=group)
         self._ticker = ticker
         self._angle = angle
 
@@ -67,13 +73,20 @@ class RotateClient:
     def angle(self) -> float | None:
         return self._angle()
 
-    async def rotate_to(self, angle: float, timeout: float) -> float:
+    async def rotate_to(
+        self, angle: float, timeout: float, abort: Callable[[], str] | None = None
+    ) -> float:
         future = self._client.call_async(
             Rotate.Request(angle=angle, relative=False, timeout=timeout)
         )
         limit = timeout + ANSWER_MARGIN
         deadline = time.monotonic() + limit
         while not future.done():
+            reason = abort() if abort is not None else ""
+            if reason:
+                future.cancel()  # its answer ("stopped on request") is not waited for
+                stopped = await self.stop()
+                raise FixAbortedError(f"{reason} during a move: {stopped}")
             if time.monotonic() > deadline:
                 future.cancel()
                 raise FixAbortedError(
@@ -82,9 +95,28 @@ class RotateClient:
                 )
             await self._ticker.tick()
         response = future.result()
+        reason = abort() if abort is not None else ""
+        if reason:  # the move ended as the abort came: the run ends all the same
+            raise FixAbortedError(reason)
         if response is None or not response.success:
             why = response.message if response is not None else "no response"
             raise FixAbortedError(
                 f"turntable failed to reach {math.degrees(angle):.3f} deg: {why}"
             )
         return float(response.angle)
+
+    async def stop(self) -> str:
+        """Stop the stage now (`turntable/stop`); what happened, for the failure message."""
+        if not self._stop.service_is_ready():
+            return "turntable/stop not available, the move runs to its end"
+        future = self._stop.call_async(Trigger.Request())
+        deadline = time.monotonic() + STOP_TIMEOUT
+        while not future.done():
+            if time.monotonic() > deadline:
+                future.cancel()
+                return f"turntable/stop did not answer within {STOP_TIMEOUT:g} s"
+            await self._ticker.tick()
+        response = future.result()
+        if response is None or not response.success:
+            return f"turntable/stop failed: {response.message if response else 'no response'}"
+        return f"turntable stopped ({response.message})"

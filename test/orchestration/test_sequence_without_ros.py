@@ -49,7 +49,7 @@ class Rig:
     def angle(self) -> float | None:
         return self.theta
 
-    async def rotate_to(self, angle: float, timeout: float) -> float:
+    async def rotate_to(self, angle: float, timeout: float, abort: object = None) -> float:
         self.moves.append(angle)
         start = self.theta
         steps = int(MOVE_TIME / TICK)
