@@ -223,10 +223,12 @@ class FixClient:
         filled = round(width * max(0.0, min(1.0, feedback.progress)))
         bar = "#" * filled + "-" * (width - filled)
         self.progress_open = True  # first: a Ctrl-C during the write still ends the line
-        sys.stderr.write(
-            f"\r[{bar}] {100 * feedback.progress:5.1f}% {feedback.phase:<10} "
-            f"position {feedback.position_index + 1}/{feedback.position_count}"
+        where = (
+            f" position {feedback.position_index + 1}/{feedback.position_count}"
+            if feedback.position_count
+            else ""
         )
+        sys.stderr.write(f"\r[{bar}] {100 * feedback.progress:5.1f}% {feedback.phase:<10}{where}")
         sys.stderr.flush()
 
     def end_progress(self) -> None:

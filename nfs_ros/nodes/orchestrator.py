@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -107,6 +108,7 @@ class Orchestrator(LifecycleNode):
         self._active = False
         self._deactivated = False  # a fix in progress ends at its next look ("deactivated")
         self._endpoints: _Endpoints | None = None
+        self._started = time.monotonic()  # configure restarts it: the streams start anew
 
     @property
     def streams(self) -> StreamInputs:
@@ -136,6 +138,7 @@ class Orchestrator(LifecycleNode):
         streams = StreamInputs(self, ticker.tick, navsat_topic=self.config.navsat_topic)
         outputs = FixOutputs(self, group)
         outputs.report(Phase.WAITING)  # until every required stream was seen
+        self._started = time.monotonic()
         turntable = RotateClient(self, group, ticker, streams.latest_joint_angle)
         self._endpoints = _Endpoints(
             streams=streams,
@@ -344,7 +347,11 @@ class Orchestrator(LifecycleNode):
             needs_navsat = not (use_latitude or config.latitude is not None)
             if not config.passive:  # a bringup's first request: the streams are starting
                 await parts.sequence.wait_ready(
-                    config, needs_navsat=needs_navsat, feedback=feedback, cancelled=cancelled
+                    config,
+                    needs_navsat=needs_navsat,
+                    started=self._started,
+                    feedback=feedback,
+                    cancelled=cancelled,
                 )
             request = validate_request(
                 scheme, dwell_time, use_latitude, latitude, config, streams.navsat_latitude()

@@ -27,6 +27,9 @@ from nfs_ros.orchestration.vehicle import VehicleFix, to_vehicle
 
 FINALIZE_TIMEOUT = 2.0  # s to wait for the samples of the last dwell still in flight
 WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request waits for streams
+#: s after the orchestrator's start during which a request also waits for a first NavSatFix
+#: (a 1 Hz GNSS topic is discovered and delivers within it); later, no NavSatFix: no latitude
+NAVSAT_GRACE = 3.0
 HOME_TOLERANCE = 1e-9  # rad: already home, no move
 
 
@@ -111,13 +114,16 @@ class FixSequence:
         config: OrchestratorConfig,
         *,
         needs_navsat: bool,
+        started: float = -math.inf,
         feedback: Feedback | None = None,
         cancelled: Callable[[], bool] = never,
     ) -> None:
         """A request that arrives while the device streams are still starting (a required
-        stream, or the NavSatFix its latitude comes from, never received yet) waits for them,
-        ``startup_wait`` at most, reported as WAITING in status and feedback. A stream that
-        was seen and fell silent is a fault for check_streams, never waited for.
+        stream never received yet) waits for them, ``startup_wait`` at most, reported as WAITING
+        in status and feedback. While they start, or within NAVSAT_GRACE of ``started`` (the
+        orchestrator's start, monotonic s), it also waits for the NavSatFix its latitude comes
+        from. A stream that was seen and fell silent is a fault for check_streams, never waited
+        for; a GNSS that never delivers is "no latitude", not a wait on every request.
 
         Raises:
             FixAbortedError: cancelled, or still missing after ``startup_wait``.
@@ -126,7 +132,8 @@ class FixSequence:
         last_feedback = -math.inf
         while True:
             missing = [] if config.passive else never_received(self.streams, config)
-            if needs_navsat and self.streams.navsat_latitude() is None:
+            starting = bool(missing) or time.monotonic() < started + NAVSAT_GRACE
+            if needs_navsat and starting and self.streams.navsat_latitude() is None:
                 missing.append("NavSatFix 'fix'")
             if not missing:
                 return
