@@ -9,7 +9,7 @@ from __future__ import annotations
 import signal
 
 import pytest
-from conftest import CLIENT_ENDS_WITHIN, wait_idle, wait_measuring
+from faults_support import CLIENT_ENDS_WITHIN, wait_idle, wait_measuring
 
 from nfs_ros.bench.processes import Bringup, Finished, Observer, Process, wait_until
 from nfs_ros.cli.find_north import TIMEOUT_MARGIN, default_timeout
