@@ -1,12 +1,15 @@
-"""Fast reading of the topics the north finder needs from any rosbag2 bag (MCAP or SQLite3).
+"""The one bag reader of replay, play and Allan: any rosbag2 bag (MCAP or SQLite3).
 
-MCAP files are scanned chunk by chunk (``mcap_scan``), so a recording killed before its footer is
-still readable up to its last complete chunk (``allow_truncated=True``; by default an incomplete
-file is a ``BagError`` saying so). Only the needed fields are decoded (``cdr``): Imu stamp,
-angular_velocity.x and its variance (and the orientation for tilt topics) vectorised per chunk;
-JointState position of the turntable joint and NavSatFix latitude per message; NorthFix messages
-are kept raw for rosbags' deserializer. SQLite3 bags are read through rosbags.
+MCAP files are read through Foxglove's ``mcap`` library chunk by chunk (``mcap_file``), so a
+recording killed before its footer is still readable up to its last whole chunk
+(``allow_truncated=True``; by default an incomplete file is a ``BagError`` saying so). Only the
+needed fields are decoded (``cdr``): Imu stamp, angular_velocity.x and its variance (and the
+orientation for tilt topics) vectorised per chunk; JointState position of the turntable joint and
+NavSatFix latitude per message; NorthFix messages are kept raw for rosbags' deserializer. SQLite3
+bags are read through rosbags. The bag's ``custom_data`` (what the fix was made of, see
+``provenance``) comes with the contents.
 
+Entry points: ``read_bag`` (replay), ``read_raw`` (play), ``read_imu`` (Allan: one Imu topic).
 Topics are found by name suffix and type (``find_topic``): ``/nfs/gyro/rate`` and ``/gyro/rate``
 both match ``gyro/rate``; two matches are an error, not a guess.
 """
@@ -24,7 +27,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nfs_ros.bag.cdr import decode_imu, decode_joint_state, decode_navsat_latitude
-from nfs_ros.bag.mcap_scan import Batch, Channel, ScanState, scan
+from nfs_ros.bag.mcap_file import Batch, Channel, FileState, read_batches
+from nfs_ros.bag.provenance import METADATA_RECORD, Provenance, parse
 from nfs_ros.bag.typestore import IMU_TYPE, JOINT_STATE_TYPE, NAV_SAT_FIX_TYPE, NORTH_FIX_TYPE
 from nfs_ros.errors import BagError
 
@@ -36,6 +40,7 @@ JOINT_SUFFIX = "turntable/joint_states"
 TILT_SUFFIX = "inclinometer/tilt"
 FIX_SUFFIX = "fix"
 HEADING_SUFFIX = "heading"
+DEFAULT_IMU_TOPIC = "/nfs/gyro/rate"
 _RAW_TYPES = frozenset({NORTH_FIX_TYPE})
 _SQLITE_BATCH = 4096
 
@@ -93,6 +98,16 @@ class BagContents:
     raw: dict[str, list[tuple[int, bytes]]]  # NorthFix etc.: (log time ns, CDR bytes)
     complete: bool
     warning: str  # why the bag is incomplete ("" when complete)
+    custom_data: dict[str, str]  # metadata.yaml's, overlaid by the MCAP record ``nfs_ros``
+
+    @property
+    def provenance(self) -> Provenance:
+        """What the bag records about its fix (parameters, request, version, plan).
+
+        Raises:
+            BagError: a recorded value that is not the JSON it should be.
+        """
+        return parse(self.custom_data, str(self.path))
 
     def find_topic(self, suffix: str, msgtype: str, *, required: bool) -> str | None:
         """See the module function ``find_topic``."""
@@ -138,14 +153,25 @@ def find_topic(
 # -- locating the storage files ----------------------------------------------------------------
 
 
-def _storage_files(path: Path) -> tuple[str, list[Path]]:
-    """(storage identifier, files) of a bag directory or a bare .mcap/.db3 file."""
+@dataclass(frozen=True)
+class BagFiles:
+    """Where a bag's data is: storage identifier, files, and metadata.yaml's custom_data."""
+
+    storage: str
+    files: list[Path]
+    custom_data: dict[str, str]
+
+
+def bag_files(path: Path) -> BagFiles:
+    """The storage files of a bag directory or of a bare .mcap/.db3 file.
+
+    Raises:
+        BagError: no such bag, an unreadable metadata.yaml, a missing storage file.
+    """
     if not path.exists():
         raise BagError(f"{path}: no such bag (file or directory)")
     if path.is_file():
-        if path.suffix == ".db3":
-            return "sqlite3", [path]
-        return "mcap", [path]
+        return BagFiles("sqlite3" if path.suffix == ".db3" else "mcap", [path], {})
     meta = path / "metadata.yaml"
     if meta.is_file():
         import yaml
@@ -154,19 +180,20 @@ def _storage_files(path: Path) -> tuple[str, list[Path]]:
             info = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
             storage = str(info["storage_identifier"])
             files = [path / str(f) for f in info["relative_file_paths"]]
-        except (yaml.YAMLError, KeyError, TypeError) as exc:
+            custom = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+        except (yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
             raise BagError(f"{meta}: not a rosbag2 metadata file ({exc})") from exc
         if info.get("compression_mode"):
             raise BagError(f"{path}: compressed bags (file/message mode) are not supported")
         missing = [f.name for f in files if not f.is_file()]
         if missing:
             raise BagError(f"{path}: storage file missing: {', '.join(missing)}")
-        return storage, files
+        return BagFiles(storage, files, custom)
     found = sorted(path.glob("*.mcap"))
     if found:
-        return "mcap", found
+        return BagFiles("mcap", found, {})
     if sorted(path.glob("*.db3")):
-        return "sqlite3", sorted(path.glob("*.db3"))
+        return BagFiles("sqlite3", sorted(path.glob("*.db3")), {})
     raise BagError(f"{path}: not a bag (no metadata.yaml, no .mcap or .db3 file)")
 
 
@@ -183,14 +210,14 @@ def _qos_of(channel: Channel) -> tuple[Qos, ...]:
         return ()
 
 
-def _mcap_batches(files: list[Path], states: list[ScanState]) -> Iterator[Batch]:
+def _mcap_batches(files: list[Path], states: list[FileState]) -> Iterator[Batch]:
     for file in files:
-        state = ScanState(file)
+        state = FileState(file)
         states.append(state)
-        yield from scan(file, state)
+        yield from read_batches(file, state)
 
 
-def _sqlite_batches(path: Path, states: list[ScanState]) -> Iterator[Batch]:
+def _sqlite_batches(path: Path, states: list[FileState]) -> Iterator[Batch]:
     from rosbags.rosbag2 import Reader, ReaderError
 
     try:
@@ -198,7 +225,7 @@ def _sqlite_batches(path: Path, states: list[ScanState]) -> Iterator[Batch]:
         reader.open()
     except (ReaderError, sqlite3.Error, OSError, KeyError, ValueError) as exc:
         raise BagError(f"{path}: cannot read bag ({type(exc).__name__}: {exc})") from exc
-    state = ScanState(path, footer=True)
+    state = FileState(path, footer=True)
     states.append(state)
     try:
         from rosbags.rosbag2.metadata import dump_qos_v9
@@ -237,25 +264,30 @@ def _joined(channel: Channel, messages: list[tuple[int, bytes]]) -> Batch:
     return Batch(channel, b"".join(m for _, m in messages), ends - sizes, ends, logs)
 
 
-def iter_batches(path: str | Path, states: list[ScanState]) -> Iterator[Batch]:
+def iter_batches(files: BagFiles, bag: Path, states: list[FileState]) -> Iterator[Batch]:
     """Every message of the bag as per-channel batches; ``states`` gets one entry per file."""
-    bag = Path(path)
-    storage, files = _storage_files(bag)
-    if storage == "mcap":
-        yield from _mcap_batches(files, states)
-    elif storage == "sqlite3":
-        yield from _sqlite_batches(bag if bag.is_dir() else files[0], states)
+    if files.storage == "mcap":
+        yield from _mcap_batches(files.files, states)
+    elif files.storage == "sqlite3":
+        yield from _sqlite_batches(bag if bag.is_dir() else files.files[0], states)
     else:
-        raise BagError(f"{bag}: unsupported storage {storage!r} (mcap or sqlite3)")
+        raise BagError(f"{bag}: unsupported storage {files.storage!r} (mcap or sqlite3)")
 
 
-def _completeness(states: list[ScanState], bag: Path, allow_truncated: bool) -> tuple[bool, str]:
+def _completeness(states: list[FileState], allow_truncated: bool) -> tuple[bool, str]:
     problems = [s.problem() for s in states if not s.complete]
     if not problems:
         return True, ""
     if not allow_truncated:
-        raise BagError(f"{problems[0]}; refusing an incomplete bag (allow_truncated to read it)")
+        raise BagError(f"{problems[0]}; refusing an incomplete bag (--allow-truncated reads it)")
     return False, "; ".join(problems)
+
+
+def _custom_data(files: BagFiles, states: list[FileState]) -> dict[str, str]:
+    custom = dict(files.custom_data)
+    for state in states:  # the MCAP file's own record survives a kill before metadata.yaml
+        custom.update(state.metadata.get(METADATA_RECORD, {}))
+    return custom
 
 
 # -- the reader --------------------------------------------------------------------------------
@@ -295,14 +327,15 @@ def read_bag(
         BagError: missing or unreadable bag, incomplete bag (unless allowed), invalid messages.
     """
     bag = Path(path)
-    states: list[ScanState] = []
+    files = bag_files(bag)
+    states: list[FileState] = []
     channels: dict[int, Channel] = {}
     counts: dict[int, int] = defaultdict(int)
     imu: dict[int, _Columns] = defaultdict(_Columns)
     joints: dict[int, _Columns] = defaultdict(_Columns)
     navsat: dict[int, _Columns] = defaultdict(_Columns)
     raw: dict[int, list[tuple[int, bytes]]] = defaultdict(list)
-    for batch in iter_batches(bag, states):
+    for batch in iter_batches(files, bag, states):
         ch = batch.channel
         key = id(states[-1]) * 65536 + ch.id  # channel ids are per file
         channels[key] = ch
@@ -341,11 +374,13 @@ def read_bag(
                 (int(t), batch.buf[int(s) : int(e)])
                 for t, s, e in zip(batch.log_times, batch.starts, batch.ends, strict=True)
             )
-    complete, warning = _completeness(states, bag, allow_truncated)
+    complete, warning = _completeness(states, allow_truncated)
     for state in states:  # declared topics without messages count too
         for ch in state.channels.values():
             channels.setdefault(id(state) * 65536 + ch.id, ch)
-    return _assemble(bag, channels, counts, imu, joints, navsat, raw, complete, warning)
+    contents = _assemble(bag, channels, counts, imu, joints, navsat, raw)
+    custom = _custom_data(files, states)
+    return BagContents(**contents, complete=complete, warning=warning, custom_data=custom)
 
 
 def _assemble(
@@ -356,9 +391,7 @@ def _assemble(
     joints: dict[int, _Columns],
     navsat: dict[int, _Columns],
     raw: dict[int, list[tuple[int, bytes]]],
-    complete: bool,
-    warning: str,
-) -> BagContents:
+) -> dict[str, Any]:
     topics: dict[str, TopicInfo] = {}
     by_topic: dict[str, list[int]] = defaultdict(list)
     for key, ch in channels.items():
@@ -400,7 +433,14 @@ def _assemble(
             items = [m for key in by_topic[topic] for m in raw.get(key, [])]
             if items:
                 raw_out[topic] = items
-    return BagContents(bag, topics, imu_out, joint_out, nav_out, raw_out, complete, warning)
+    return {
+        "path": bag,
+        "topics": topics,
+        "imu": imu_out,
+        "joints": joint_out,
+        "navsat": nav_out,
+        "raw": raw_out,
+    }
 
 
 def read_raw(
@@ -420,11 +460,12 @@ def read_raw(
         The topics (name -> TopicInfo, all of the bag's) and the messages.
     """
     bag = Path(path)
-    states: list[ScanState] = []
+    files = bag_files(bag)
+    states: list[FileState] = []
     messages: list[tuple[int, str, bytes]] = []
     counts: dict[tuple[int, int], int] = defaultdict(int)
     wanted = None if topics is None else set(topics)
-    for batch in iter_batches(bag, states):
+    for batch in iter_batches(files, bag, states):
         ch = batch.channel
         counts[(id(states[-1]), ch.id)] += batch.starts.size
         if wanted is not None and ch.topic not in wanted:
@@ -433,7 +474,7 @@ def read_raw(
             (int(t), ch.topic, batch.buf[int(s) : int(e)])
             for t, s, e in zip(batch.log_times, batch.starts, batch.ends, strict=True)
         )
-    _completeness(states, bag, allow_truncated)
+    _completeness(states, allow_truncated)
     info: dict[str, TopicInfo] = {}
     for state in states:
         for ch in state.channels.values():
@@ -444,3 +485,44 @@ def read_raw(
         raise BagError(f"{bag}: no topic {', '.join(unknown)} (topics: {', '.join(sorted(info))})")
     messages.sort(key=lambda m: m[0])
     return info, messages
+
+
+def read_imu(
+    path: str | Path, topic: str | None = None, *, allow_truncated: bool = False
+) -> ImuSeries:
+    """One Imu topic of a bag (Allan): stamps, angular_velocity.x, in bag order.
+
+    Args:
+        path: bag directory (MCAP or SQLite3) or a bare .mcap / .db3 file.
+        topic: topic to read; None picks /nfs/gyro/rate if present, else the only Imu topic.
+        allow_truncated: as in ``read_bag``.
+
+    Raises:
+        BagError: missing or incomplete bag, missing topic, wrong type, no messages, bad CDR.
+    """
+    contents = read_bag(path, allow_truncated=allow_truncated)
+    chosen = _choose_imu(contents, topic)
+    series = contents.imu[chosen]
+    if series.stamp.size == 0:
+        raise BagError(f"{contents.path}: topic {chosen} has no messages")
+    return series
+
+
+def _choose_imu(contents: BagContents, topic: str | None) -> str:
+    kinds = {name: info.msgtype for name, info in contents.topics.items()}
+    imu = sorted(t for t, kind in kinds.items() if kind == IMU_TYPE)
+    bag = contents.path
+    if topic is not None:
+        if topic not in kinds:
+            listed = ", ".join(imu) if imu else "none"
+            raise BagError(f"{bag}: no topic {topic} (Imu topics in the bag: {listed})")
+        if kinds[topic] != IMU_TYPE:
+            raise BagError(f"{bag}: topic {topic} is {kinds[topic]}, not {IMU_TYPE}")
+        return topic
+    if DEFAULT_IMU_TOPIC in imu:
+        return DEFAULT_IMU_TOPIC
+    if len(imu) == 1:
+        return imu[0]
+    if not imu:
+        raise BagError(f"{bag}: no {IMU_TYPE} topic in the bag")
+    raise BagError(f"{bag}: several Imu topics ({', '.join(imu)}); choose one with --topic")

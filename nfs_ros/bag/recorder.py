@@ -1,19 +1,22 @@
 """Record topics into a rosbag2 bag (MCAP storage) that survives a crash up to its last chunk.
 
-rosbags' MCAP writer keeps the current chunk in memory until it reaches 1 MiB, behind a buffered
-file, and writes ``metadata.yaml`` only at close: a process killed mid-recording would lose the
-last 1 MiB and leave a directory that rosbag2 does not recognise. ``BagRecorder`` therefore:
+The MCAP file is written by Foxglove's ``mcap`` Writer (chunked, chunk CRCs, message and chunk
+indexes, statistics, summary); ``metadata.yaml`` (rosbag2 version 9) is written by us.
+``BagRecorder``:
 
-- closes the chunk itself once it holds ``chunk_bytes`` or is ``flush_period`` old (a background
-  thread flushes a quiet recording too), and flushes the file to the OS after every chunk, so a
-  SIGKILL loses at most the messages of the last ``flush_period``;
-- writes ``metadata.yaml`` at open and rewrites it (atomically) after every chunk, with the topics
-  and message counts that are on disk; the final one comes from rosbags' own close;
+- closes the current chunk (``Writer.flush``: the chunk and its indexes go to the OS) once it
+  holds ``chunk_bytes`` of messages or is ``flush_period`` old (a background thread flushes a
+  quiet recording too), so a SIGKILL loses at most the messages of the last ``flush_period``;
+- writes ``metadata.yaml`` at open and rewrites it (atomically) after every chunk, with the
+  topics and message counts that are on disk then, and once more at close;
+- records what the fix was made of (``custom_data``: parameters, request, version, plan; see
+  ``nfs_ros.bag.provenance``) in metadata.yaml's ``custom_data`` and in an MCAP metadata record
+  ``nfs_ros`` at the start of the file, so a killed recording keeps it too;
 - closes properly (MCAP summary and footer, final metadata) on every exit of its ``with`` block,
   exceptions and Ctrl-C included; ``close()`` is idempotent.
 
-A killed recording has no MCAP footer or summary: ``nfs_ros.bag.mcap_scan`` reads it by scanning
-its chunks, with a warning.
+A killed recording has no MCAP footer or summary: ``nfs_ros.bag.reader`` reads it with mcap's
+stream reader up to its last whole chunk, with a warning.
 """
 
 from __future__ import annotations
@@ -21,27 +24,26 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from io import StringIO
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
+from nfs_ros.bag.provenance import METADATA_RECORD, RECORDING_KEY, package_version
 from nfs_ros.bag.qos import to_bag_qos
 from nfs_ros.bag.typestore import nfs_typestore
 from nfs_ros.errors import BagError
 
 if TYPE_CHECKING:
-    from rosbags.interfaces import Connection, Qos
-    from rosbags.rosbag2 import Writer
+    from mcap.writer import Writer
+    from rosbags.interfaces import Qos
     from rosbags.typesys.store import Typestore
 
 DEFAULT_CHUNK_BYTES = 256 * 1024
 DEFAULT_FLUSH_PERIOD = 1.0  # s
-# metadata.yaml is rewritten after a chunk at most this often: a YAML dump under the lock costs
-# milliseconds, and a killed recording is read from its chunks, not from the counts in there.
-METADATA_PERIOD = 5.0  # s
+_MESSAGE_RECORD = 9 + 22  # MCAP message record: header + channel, sequence and two times
+_NEVER = 1 << 62  # chunk size given to mcap's Writer: chunks are closed by us only
 
 
 @dataclass(frozen=True)
@@ -52,11 +54,13 @@ class RecordedTopic:
         topic: full topic name as recorded.
         msgtype: ROS type name, e.g. ``sensor_msgs/msg/Imu``.
         qos: the QoS profiles it was offered with.
+        type_hash: the type's RIHS01 hash (rosbag2's ``type_description_hash``).
     """
 
     topic: str
     msgtype: str
     qos: tuple[Qos, ...]
+    type_hash: str
 
 
 class BagRecorder:
@@ -64,7 +68,7 @@ class BagRecorder:
 
     Example::
 
-        with BagRecorder(path) as bag:
+        with BagRecorder(path, custom_data=provenance.custom_data(...)) as bag:
             bag.add_topic("/nfs/gyro/rate", "sensor_msgs/msg/Imu", qos=[endpoint.qos_profile])
             bag.write("/nfs/gyro/rate", raw_cdr, log_time_ns)
             bag.write_message("/nfs/heading", north_fix_msg, log_time_ns)
@@ -78,6 +82,7 @@ class BagRecorder:
         flush_period: float = DEFAULT_FLUSH_PERIOD,
         compress: bool = False,
         typestore: Typestore | None = None,
+        custom_data: Mapping[str, str] | None = None,
     ) -> None:
         """Prepare a recorder; nothing is created before ``open()`` (or ``with``).
 
@@ -87,24 +92,34 @@ class BagRecorder:
             flush_period: s; close a non-empty chunk at least this often (0 disables the timer).
             compress: zstd-compress each chunk (MCAP storage compression; rosbag2 reads it).
             typestore: type definitions; default Jazzy plus nfs_interfaces.
+            custom_data: string key/values describing the recording (rosbag2 ``custom_data``),
+                e.g. ``nfs_ros.bag.provenance.custom_data(...)``.
         """
         if chunk_bytes <= 0:
             raise ValueError(f"chunk_bytes must be > 0, got {chunk_bytes}")
         if not flush_period >= 0.0:
             raise ValueError(f"flush_period must be >= 0, got {flush_period}")
+        data = dict(custom_data or {})
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
+            raise ValueError("custom_data keys and values must be strings")
         self.path = Path(path)
         self.chunk_bytes = int(chunk_bytes)
         self.flush_period = float(flush_period)
         self.compress = bool(compress)
+        self.custom_data = data
         self._typestore = typestore
         self._lock = threading.RLock()
+        self._file: BinaryIO | None = None
         self._writer: Writer | None = None
-        self._storage: Any = None
-        self._connections: dict[str, Connection] = {}
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
         self._topics: dict[str, RecordedTopic] = {}
+        self._counts: dict[str, int] = {}  # on disk (in closed chunks)
+        self._pending: dict[str, int] = {}  # in the open chunk
+        self._pending_bytes = 0
+        self._first_ns = math.inf
+        self._last_ns = -math.inf
         self._chunk_opened = 0.0
-        self._metadata_written = -math.inf
-        self._metadata_counted = False
         self._closed = False
         self._stop = threading.Event()
         self._flusher: threading.Thread | None = None
@@ -124,37 +139,39 @@ class BagRecorder:
         Raises:
             BagError: the path exists or cannot be created.
         """
-        from rosbags.rosbag2 import (
-            CompressionFormat,
-            CompressionMode,
-            StoragePlugin,
-            Writer,
-            WriterError,
-        )
+        from mcap.writer import CompressionType, Writer
 
         with self._lock:
             if self._writer is not None or self._closed:
                 raise BagError(f"{self.path}: recorder already opened")
             try:
-                writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-                if self.compress:
-                    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-                writer.open()
-            except (WriterError, OSError) as exc:
+                self.path.mkdir(parents=False, exist_ok=False)
+                self._file = (self.path / self.file_name).open("xb")
+            except OSError as exc:
                 raise BagError(f"{self.path}: cannot create bag ({exc})") from exc
-            storage = writer.storage
-            if not all(hasattr(storage, a) for a in ("chunk", "close_chunk", "bio")):
-                writer.abort()
-                raise BagError("unsupported rosbags version: its MCAP writer lacks chunk control")
-            self._writer, self._storage = writer, storage
+            self._writer = Writer(
+                self._file,
+                chunk_size=_NEVER,
+                compression=CompressionType.ZSTD if self.compress else CompressionType.NONE,
+                enable_data_crcs=True,
+            )
+            self._writer.start(profile="ros2", library=_library())
+            if self.custom_data:
+                self._writer.add_metadata(METADATA_RECORD, self.custom_data)
+            self._file.flush()
             self._chunk_opened = time.monotonic()
-            self._write_metadata()
+            self._write_metadata(final=False)
         if self.flush_period > 0.0:
             self._flusher = threading.Thread(
                 target=self._flush_loop, name=f"bag-flush:{self.path.name}", daemon=True
             )
             self._flusher.start()
         return self
+
+    @property
+    def file_name(self) -> str:
+        """The MCAP file's name inside the bag directory (rosbag2's ``<bag>.mcap``)."""
+        return f"{self.path.name}.mcap"
 
     def __enter__(self) -> BagRecorder:
         return self.open()
@@ -181,12 +198,18 @@ class BagRecorder:
                 return
             self._closed = True
             writer, self._writer = self._writer, None
-            self._storage = None
-            if writer is not None:
-                try:
-                    writer.close()
-                except OSError as exc:
-                    raise BagError(f"{self.path}: cannot finish bag ({exc})") from exc
+            file, self._file = self._file, None
+            if writer is None or file is None:
+                return
+            try:
+                self._commit_pending()
+                # what rosbag2's own MCAP storage leaves in the file for tools without the yaml
+                writer.add_metadata("rosbag2", {"serialized_metadata": self._metadata_text(True)})
+                writer.finish()
+                file.close()
+                self._write_metadata(final=True)
+            except OSError as exc:
+                raise BagError(f"{self.path}: cannot finish bag ({exc})") from exc
 
     @property
     def closed(self) -> bool:
@@ -209,16 +232,28 @@ class BagRecorder:
         """
         profiles = (qos,) if not isinstance(qos, Sequence) else tuple(qos)
         bag_qos = tuple(to_bag_qos(p) for p in profiles)
-        if msgtype not in self.typestore.fielddefs:
+        store = self.typestore
+        if msgtype not in store.fielddefs:
             raise BagError(f"{self.path}: unknown message type {msgtype} for topic {topic}")
         with self._lock:
             writer = self._require_open()
-            if topic in self._connections:
+            if topic in self._channels:
                 raise BagError(f"{self.path}: topic {topic} registered twice")
-            self._connections[topic] = writer.add_connection(
-                topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(bag_qos)
+            type_hash = store.hash_rihs01(msgtype)
+            if msgtype not in self._schemas:
+                msgdef, _ = store.generate_msgdef(msgtype, ros_version=2)
+                self._schemas[msgtype] = writer.register_schema(
+                    msgtype, "ros2msg", msgdef.encode("utf-8")
+                )
+            channel_meta = {
+                "offered_qos_profiles": _yaml(_qos_list(bag_qos)) if bag_qos else "",
+                "topic_type_hash": type_hash,
+            }
+            self._channels[topic] = writer.register_channel(
+                topic, "cdr", self._schemas[msgtype], channel_meta
             )
-            self._topics[topic] = RecordedTopic(topic, msgtype, bag_qos)
+            self._topics[topic] = RecordedTopic(topic, msgtype, bag_qos, type_hash)
+            self._counts[topic] = self._pending[topic] = 0
 
     @property
     def topics(self) -> dict[str, RecordedTopic]:
@@ -239,11 +274,16 @@ class BagRecorder:
         """
         with self._lock:
             writer = self._require_open()
-            connection = self._connections.get(topic)
-            if connection is None:
+            channel = self._channels.get(topic)
+            if channel is None:
                 raise BagError(f"{self.path}: topic {topic} not registered (add_topic first)")
-            writer.write(connection, int(log_time_ns), data)
-            if self._storage.chunk.bio.tell() >= self.chunk_bytes:
+            stamp = int(log_time_ns)
+            writer.add_message(channel, stamp, bytes(data), stamp, self._pending[topic])
+            self._pending[topic] += 1
+            self._first_ns = min(self._first_ns, stamp)
+            self._last_ns = max(self._last_ns, stamp)
+            self._pending_bytes += _MESSAGE_RECORD + len(data)
+            if self._pending_bytes >= self.chunk_bytes:
                 self._flush_locked()
 
     def write_message(self, topic: str, message: Any, log_time_ns: int) -> None:
@@ -273,15 +313,19 @@ class BagRecorder:
             raise BagError(f"{self.path}: recorder {state}")
         return self._writer
 
+    def _commit_pending(self) -> None:
+        for topic, n in self._pending.items():
+            self._counts[topic] += n
+            self._pending[topic] = 0
+        self._pending_bytes = 0
+
     def _flush_locked(self) -> None:
-        storage = self._storage
-        if storage.chunk.bio.tell():
-            storage.close_chunk()
-        storage.bio.flush()
+        assert self._writer is not None
+        self._writer.flush()  # the chunk, its message indexes, then the file's buffer to the OS
         self._chunk_opened = time.monotonic()
-        stale = self._chunk_opened - self._metadata_written >= METADATA_PERIOD
-        if stale or not self._metadata_counted:  # the first chunk is described at once
-            self._write_metadata()
+        if self._pending_bytes:
+            self._commit_pending()
+            self._write_metadata(final=False)
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.flush_period / 4.0):
@@ -289,62 +333,76 @@ class BagRecorder:
                 if self._writer is None:
                     return
                 age = time.monotonic() - self._chunk_opened
-                if age >= self.flush_period and self._storage.chunk.bio.tell():
+                if age >= self.flush_period and self._pending_bytes:
                     self._flush_locked()
 
-    def _write_metadata(self) -> None:
+    def _metadata_text(self, final: bool) -> str:
         """metadata.yaml describing what is on disk now (rosbag2 version 9 layout)."""
-        from rosbags.rosbag2.metadata import dump_qos_v9
-        from ruamel.yaml import YAML
-
-        writer = self._writer
-        assert writer is not None
-        self._metadata_written = time.monotonic()
-        count = sum(writer.counts.values())
-        self._metadata_counted = count > 0
-        start = writer.min_timestamp if count else 0
-        duration = max(0, writer.max_timestamp - writer.min_timestamp) if count else 0
-        name = f"{self.path.name}.mcap"
+        count = sum(self._counts.values())
+        start = int(self._first_ns) if count else 0
+        duration = int(self._last_ns - self._first_ns) if count else 0
+        custom = dict(self.custom_data)
+        custom[RECORDING_KEY] = "complete" if final else "in progress (killed if this remains)"
         info = {
             "version": 9,
             "storage_identifier": "mcap",
-            "relative_file_paths": [name],
             "duration": {"nanoseconds": duration},
             "starting_time": {"nanoseconds_since_epoch": start},
             "message_count": count,
             "topics_with_message_count": [
                 {
                     "topic_metadata": {
-                        "name": c.topic,
-                        "type": c.msgtype,
+                        "name": t.topic,
+                        "type": t.msgtype,
                         "serialization_format": "cdr",
-                        "offered_qos_profiles": dump_qos_v9(list(self._topics[c.topic].qos)),
-                        "type_description_hash": c.digest,
+                        "offered_qos_profiles": _qos_list(t.qos),
+                        "type_description_hash": t.type_hash,
                     },
-                    "message_count": writer.counts[c.id],
+                    "message_count": self._counts[t.topic],
                 }
-                for c in writer.connections
+                for t in self._topics.values()
             ],
             "compression_format": "",
             "compression_mode": "",
+            "relative_file_paths": [self.file_name],
             "files": [
                 {
-                    "path": name,
+                    "path": self.file_name,
                     "starting_time": {"nanoseconds_since_epoch": start},
                     "duration": {"nanoseconds": duration},
                     "message_count": count,
                 }
             ],
-            "custom_data": {"nfs_ros.recording": "in progress (killed if this remains)"},
-            "ros_distro": "rosbags",
+            "custom_data": custom,
+            "ros_distro": "jazzy",
         }
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
-        text = StringIO()
-        yaml.dump({"rosbag2_bagfile_information": info}, text)
+        return _yaml({"rosbag2_bagfile_information": info})
+
+    def _write_metadata(self, final: bool) -> None:
         tmp = self.path / "metadata.yaml.tmp"
-        tmp.write_text(text.getvalue(), encoding="utf-8")
+        tmp.write_text(self._metadata_text(final), encoding="utf-8")
         tmp.replace(self.path / "metadata.yaml")
+
+
+def _library() -> str:
+    from importlib.metadata import version
+
+    return f"nfs_ros {package_version()}, mcap-python {version('mcap')}"
+
+
+def _qos_list(qos: Sequence[Qos]) -> list[dict[str, Any]]:
+    from rosbags.rosbag2.metadata import dump_qos_v9
+
+    dumped: list[dict[str, Any]] = dump_qos_v9(list(qos))  # type: ignore[assignment]
+    return dumped
+
+
+def _yaml(data: Any) -> str:
+    """Block-style YAML, key order kept; libyaml's emitter (a few 0.1 ms, not ruamel's 10 ms)."""
+    import yaml
+
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    return yaml.dump(data, Dumper=dumper, default_flow_style=False, sort_keys=False)
 
 
 def serialize(message: Any, msgtype: str, typestore: Typestore | None = None) -> bytes:

@@ -287,6 +287,10 @@ class OrchestratorConfig:
             raise ConfigError(f"scheme {merged['scheme']!r} unknown; known: {', '.join(SCHEMES)}")
         return cls(**{_field_name(name): value for name, value in merged.items()})
 
+    def to_mapping(self) -> dict[str, float | int | bool | str]:
+        """The parameters by their dotted ROS names (the inverse of ``from_mapping``)."""
+        return {spec.name: getattr(self, _field_name(spec.name)) for spec in ORCHESTRATOR_PARAMS}
+
     def error_model(self) -> ErrorModel:
         """The error model of these parameters, in SI."""
         return ErrorModel.from_params(

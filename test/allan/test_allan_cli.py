@@ -13,7 +13,7 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from nfs_ros.bag.imu_reader import read_imu
+from nfs_ros.bag.reader import read_imu
 from nfs_ros.cli.main import main
 from nfs_ros.core.config import load_params_file
 from nfs_ros.errors import BagError
@@ -80,8 +80,8 @@ def test_reader_round_trip(tmp_path: Path, rate: np.ndarray, storage: StoragePlu
     write_bag(tmp_path / "bag", rate, storage=storage)
     series = read_imu(tmp_path / "bag")
     assert series.topic == "/nfs/gyro/rate"
-    np.testing.assert_array_equal(series.rate, rate)
-    np.testing.assert_allclose(np.diff(series.stamps), 0.01, atol=1e-6)
+    np.testing.assert_array_equal(series.angular_velocity_x, rate)
+    np.testing.assert_allclose(np.diff(series.stamp), 0.01, atol=1e-6)
 
 
 def test_cli_json_from_mcap_bag(
