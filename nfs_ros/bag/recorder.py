@@ -145,7 +145,7 @@ class BagRecorder:
             if self._writer is not None or self._closed:
                 raise BagError(f"{self.path}: recorder already opened")
             try:
-                self.path.mkdir(parents=False, exist_ok=False)
+                self.path.mkdir(parents=True, exist_ok=False)
                 self._file = (self.path / self.file_name).open("xb")
             except OSError as exc:
                 raise BagError(f"{self.path}: cannot create bag ({exc})") from exc

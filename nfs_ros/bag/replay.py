@@ -4,12 +4,14 @@ The bag's joint states, gyro and tilt samples go, by header stamp, into the one
 ``DwellSegmenter`` the orchestrator uses (nfs_ros/core/segmenter.py); its dwells are solved with
 ``nfs_ros.core.estimators.solve`` under the scheme of the bag's recorded NorthFix (so an
 orchestrator's own bag reproduces its live fix), or with ``solve_positions`` for bags from other
-recorders. Parameters are the orchestrator's (nfs_ros/core/config.py), read from the same YAML.
+recorders. Parameters are the orchestrator's (nfs_ros/core/config.py): those recorded in the bag
+(``provenance``), with a parameter file's keys on top; defaults where the bag records none.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,6 +53,7 @@ class RecordedFix:
     variance: float  # rad²
     scheme: str
     latitude: float  # rad
+    variances: dict[str, float] = field(default_factory=dict)  # every variance* field, rad²
 
 
 @dataclass(frozen=True)
@@ -63,12 +66,15 @@ class ReplayResult:
         azimuth_alternative: mirror solution of the vehicle axis when ambiguous, else NaN.
         yaw_enu: REP-103 yaw of ``azimuth``.
         latitude_source: where the latitude came from.
-        scheme_source: "recorded NorthFix" or "inferred from the positions".
+        scheme_source: "recorded NorthFix", "recorded request" or "inferred from the positions".
         dwells: the dwells found.
         topics: the topics used, by role (gyro, joints, tilt, fix, heading).
         recorded: the bag's own NorthFix, if any.
         bag_complete: false when the bag was read up to its last chunk only.
         warning: why the bag is incomplete, or "".
+        skipped: why stationary segments were not used as dwells.
+        params_source: where the parameters came from (recorded, overridden, defaults, given).
+        params: the parameters used.
     """
 
     fix: Fix
@@ -83,6 +89,8 @@ class ReplayResult:
     bag_complete: bool = True
     warning: str = ""
     skipped: tuple[str, ...] = field(default=())
+    params_source: str = "given"
+    params: OrchestratorConfig | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The `./nfs replay --json` object (CONTRACT.md section 5), degrees where named."""
@@ -110,6 +118,7 @@ class ReplayResult:
             "topics": dict(self.topics),
             "bag_complete": self.bag_complete,
             "bag_warning": self.warning,
+            "params_source": self.params_source,
             "recorded": None,
         }
         if self.recorded is not None:
@@ -144,8 +153,11 @@ def _recorded_fix(contents: BagContents, topic: str | None) -> RecordedFix | Non
         msg: Any = nfs_typestore().deserialize_cdr(data, NORTH_FIX_TYPE)
     except Exception as exc:  # rosbags raises assorted errors on bad CDR
         raise BagError(f"{topic}: recorded NorthFix cannot be decoded ({exc})") from exc
+    variances = {
+        name: float(getattr(msg, name)) for name in vars(msg) if name.startswith("variance")
+    }
     return RecordedFix(
-        float(msg.azimuth), float(msg.variance), str(msg.scheme), float(msg.latitude)
+        float(msg.azimuth), float(msg.variance), str(msg.scheme), float(msg.latitude), variances
     )
 
 
@@ -155,20 +167,32 @@ def _latitude(
     fix_topic: str | None,
     recorded: RecordedFix | None,
     params: OrchestratorConfig,
+    overrides: Mapping[str, Any],
 ) -> tuple[float, str]:
+    """The latitude and its source: the override, a parameter file's latitude_deg, what the
+    live fix used (its NorthFix, else its request), the NavSatFix mean, the parameter."""
     if override_deg is not None:
         if not (math.isfinite(override_deg) and abs(override_deg) <= 90.0):
             raise ConfigError(
                 f"--latitude must be finite within [-90, 90] deg, got {override_deg}"
             )
         return math.radians(override_deg), "--latitude"
+    if "latitude_deg" in overrides and params.latitude is not None:
+        return params.latitude, "--params latitude_deg"
+    if recorded is not None and math.isfinite(recorded.latitude):
+        return recorded.latitude, "recorded NorthFix"
+    provenance = contents.provenance
+    if provenance.latitude is not None:
+        source = (provenance.request or {}).get("latitude_source", "")
+        return (
+            provenance.latitude,
+            f"recorded request ({source})" if source else "recorded request",
+        )
     if fix_topic is not None:
         lat = contents.navsat[fix_topic].latitude_deg
         good = lat[np.isfinite(lat) & (np.abs(lat) <= 90.0)]
         if good.size:
             return math.radians(float(np.mean(good))), f"{fix_topic} (mean of {good.size})"
-    if recorded is not None and math.isfinite(recorded.latitude):
-        return recorded.latitude, "recorded NorthFix"
     if params.latitude is not None:
         return params.latitude, "parameter latitude_deg"
     raise EstimationError(
@@ -231,31 +255,75 @@ def find_dwells(
     return segmenter, topics
 
 
+def resolve_params(
+    contents: BagContents,
+    overrides: Mapping[str, Any] | None = None,
+    overrides_name: str = "--params",
+) -> tuple[OrchestratorConfig, str]:
+    """The parameters to replay a bag with, and a line saying where they came from.
+
+    The bag's recorded parameters (defaults when it records none), with ``overrides`` (dotted
+    names, e.g. a parameter file's keys) on top.
+
+    Raises:
+        ConfigError: a recorded or overriding value out of range or unknown.
+        BagError: recorded parameters that are not valid JSON.
+    """
+    provenance = contents.provenance
+    overrides = dict(overrides or {})
+    try:
+        params = provenance.config(overrides)
+    except ConfigError as exc:
+        raise ConfigError(f"{contents.path}: parameters: {exc}") from exc
+    if provenance.params is None:
+        source = "defaults (the bag records no parameters)"
+    else:
+        source = f"recorded in the bag (nfs_ros {provenance.version or 'unknown'})"
+        if provenance.ignored:
+            source += f", unknown here and ignored: {', '.join(provenance.ignored)}"
+    if overrides:
+        source += f"; {overrides_name} overrides {', '.join(sorted(overrides))}"
+    return params, source
+
+
 def replay(
     bag_path: str | Path,
     *,
     params: OrchestratorConfig | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    overrides_name: str = "--params",
     latitude_override_deg: float | None = None,
     allow_truncated: bool = False,
+    contents: BagContents | None = None,
 ) -> ReplayResult:
     """Recompute the fix of a bag.
 
     Args:
         bag_path: rosbag2 bag directory, or a bare .mcap/.db3 file.
-        params: the orchestrator's parameters (None: defaults); see nfs_ros/core/config.py.
+        params: use exactly these parameters (None: the bag's recorded ones, else defaults,
+            with ``overrides`` on top); see nfs_ros/core/config.py.
+        overrides: parameter values (dotted names) over the recorded ones.
+        overrides_name: what the overrides are called in ``params_source`` (e.g. the file).
         latitude_override_deg: latitude in deg, overriding every source in the bag.
         allow_truncated: replay a killed recording up to its last complete chunk.
+        contents: the bag already read (``read_bag``), to avoid reading it again.
 
     Returns:
-        The fix with its budget, and where the scheme and the latitude came from.
+        The fix with its budget, and where the parameters, scheme and latitude came from.
 
     Raises:
         BagError: missing/incomplete/corrupt bag, missing topics, wrong types.
         EstimationError: no dwells found, no latitude, or data that cannot support a fix.
-        ConfigError: a bad latitude override.
+        ConfigError: a bad latitude override or parameter.
     """
-    params = params if params is not None else OrchestratorConfig.from_mapping({})
-    contents = read_bag(bag_path, allow_truncated=allow_truncated)
+    if contents is None:
+        contents = read_bag(bag_path, allow_truncated=allow_truncated)
+    if params is not None:
+        if overrides:
+            raise ValueError("give params or overrides, not both")
+        params_source = "given"
+    else:
+        params, params_source = resolve_params(contents, overrides, overrides_name)
     segmenter, topics = find_dwells(contents, params)
     refusal = segmenter.stamps.refusal()
     if refusal:
@@ -275,12 +343,16 @@ def replay(
     if recorded is not None and heading_topic is not None:
         topics["heading"] = heading_topic
     latitude, latitude_source = _latitude(
-        latitude_override_deg, contents, topics.get("fix"), recorded, params
+        latitude_override_deg, contents, topics.get("fix"), recorded, params, overrides or {}
     )
     errors = params.error_model()
+    requested = contents.provenance.scheme
     if recorded is not None and recorded.scheme:
         fix = solve(recorded.scheme, dwells, latitude=latitude, errors=errors)
         scheme_source = "recorded NorthFix"
+    elif requested is not None:
+        fix = solve(requested, dwells, latitude=latitude, errors=errors)
+        scheme_source = "recorded request"
     else:
         fix = solve_positions(dwells, latitude=latitude, errors=errors)
         scheme_source = "inferred from the positions"
@@ -299,4 +371,6 @@ def replay(
         bag_complete=contents.complete,
         warning=contents.warning,
         skipped=tuple(segmenter.skipped),
+        params_source=params_source,
+        params=params,
     )

@@ -18,6 +18,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from nfs_ros.bag import provenance
 from nfs_ros.bag.cdr import encode_imu
 from nfs_ros.bag.recorder import BagRecorder
 from nfs_ros.bag.typestore import (
@@ -311,7 +312,13 @@ def write_synthetic_bag(
     log = np.concatenate([stamps for _, _, _, stamps in topics]) + lat_ns
     order = np.argsort(log, kind="stable")
     if recorder == "nfs":
-        with BagRecorder(path, flush_period=0.0, compress=compress) as bag:
+        base = params or OrchestratorConfig.from_mapping({"settle_time": spec.settle_time})
+        custom = provenance.custom_data(
+            base, scheme=spec.scheme, dwell_time=spec.dwell_time, latitude=spec.latitude,
+            latitude_source="simulated", scheme_given=True,
+            plan=plan(spec.scheme, spec.dwell_time, positions=spec.positions),
+        )  # fmt: skip
+        with BagRecorder(path, flush_period=0.0, compress=compress, custom_data=custom) as bag:
             for name, msgtype, _, _ in topics:
                 bag.add_topic(name, msgtype, qos=[_sensor_qos()])
             if record_fix:
@@ -320,7 +327,6 @@ def write_synthetic_bag(
                 t = topics[which[i]]
                 bag.write(t[0], t[2][index[i]], int(log[i]))
             if record_fix:
-                base = params or OrchestratorConfig.from_mapping({"settle_time": spec.settle_time})
                 fix = live_fix(spec, streams, base)
                 bag.write(
                     f"{ns_}/heading",

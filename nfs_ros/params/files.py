@@ -394,7 +394,22 @@ def load_orchestrator_config(
     path: Path | None, *, namespace: str = "nfs", strict: bool = False
 ) -> OrchestratorConfig:
     """The orchestrator's configuration from its parameter file, as the node in ``namespace``
-    would get it from rcl (``replay --params``); warnings go to stderr.
+    would get it from rcl; warnings go to stderr.
+
+    Raises:
+        ConfigError: a problem in the file (one line each).
+    """
+    return OrchestratorConfig.from_mapping(
+        orchestrator_values(path, namespace=namespace, strict=strict)
+    )
+
+
+def orchestrator_values(
+    path: Path | None, *, namespace: str = "nfs", strict: bool = False
+) -> dict[str, Any]:
+    """The orchestrator parameters a file sets (dotted names; those it does not set absent),
+    checked as for the node in ``namespace`` (``replay --params``: over a bag's recorded
+    parameters); warnings go to stderr.
 
     Raises:
         ConfigError: a problem in the file (one line each).
@@ -402,15 +417,13 @@ def load_orchestrator_config(
     from nfs_ros.params.specs import NODE_PARAMS
 
     if path is None:
-        return OrchestratorConfig.from_mapping({})
+        return {}
     fqn = node_fqn(namespace, "orchestrator")
     checked = check_files([path], {fqn: NODE_PARAMS["orchestrator"]}, strict=strict)
     for warning in checked.warnings:
         print(f"nfs: warning: {warning}", file=sys.stderr)
     own = set(PARAM_SPECS)
-    return OrchestratorConfig.from_mapping(
-        {key: value for key, value in checked.values[fqn].items() if key in own}
-    )
+    return {key: value for key, value in checked.values[fqn].items() if key in own}
 
 
 def checked_argv(argv: Sequence[str], node_name: str) -> list[str]:

@@ -172,7 +172,9 @@ _CHILD = textwrap.dedent(
     sys.path.insert(0, {here!r})
     from test_bag_recorder import _imu
     from nfs_ros.bag.recorder import BagRecorder
-    bag = BagRecorder({path!r}, chunk_bytes=32 * 1024, flush_period={period}).open()
+    custom = {{"nfs_ros.request": '{{"scheme": "two_position"}}'}}
+    bag = BagRecorder({path!r}, chunk_bytes=32 * 1024, flush_period={period}, custom_data=custom)
+    bag.open()
     bag.add_topic("/nfs/gyro/rate", "sensor_msgs/msg/Imu")
     i = 0
     while True:
@@ -218,11 +220,21 @@ def test_sigkill_mid_recording_is_readable_to_the_last_chunk(
         read_bag(path)
     contents = read_bag(path, allow_truncated=True)
     assert not contents.complete and "recording killed" in contents.warning
-    rate = contents.imu["/nfs/gyro/rate"].angular_velocity_x
+    gyro = contents.imu["/nfs/gyro/rate"]
+    rate = gyro.angular_velocity_x
     assert rate.size >= flushed  # everything flushed before the kill is there
     assert rate.tolist() == [float(i) for i in range(rate.size)]  # an exact prefix
+    assert contents.provenance.scheme == "two_position"  # the MCAP record survives the kill
     meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert 0 < meta["message_count"] <= rate.size  # metadata.yaml describes data on disk
+    assert meta["custom_data"]["nfs_ros.recording"].startswith("in progress")
+    (topic,) = meta["topics_with_message_count"]
+    assert topic["message_count"] == meta["message_count"]
+    if explicit:  # killed while writing: metadata.yaml may lag the chunk being written then
+        assert flushed <= meta["message_count"] <= rate.size
+    else:  # killed while idle: metadata.yaml describes exactly the chunks on disk
+        assert meta["message_count"] == rate.size
+        assert meta["starting_time"]["nanoseconds_since_epoch"] == gyro.log_time[0]
+        assert meta["duration"]["nanoseconds"] == gyro.log_time[-1] - gyro.log_time[0]
 
 
 def test_cut_file_is_refused_or_read_to_its_last_complete_chunk(tmp_path: Path) -> None:
@@ -243,3 +255,18 @@ def test_cut_file_is_refused_or_read_to_its_last_complete_chunk(tmp_path: Path) 
     assert part.imu["/nfs/gyro/rate"].angular_velocity_x.tolist() == (
         full.angular_velocity_x[:n].tolist()
     )
+
+
+def test_a_damaged_chunk_fails_its_crc(tmp_path: Path) -> None:
+    path = tmp_path / "bag"
+    _record(path, 500, chunk_bytes=16 * 1024)
+    bad = tmp_path / "bad"
+    shutil.copytree(path, bad)
+    mcap = bad / "bag.mcap"
+    data = bytearray(mcap.read_bytes())
+    at = data.index(_imu(1_765_000_000_000_000_000 + 200 * 5_000_000, 0.0)[:12])
+    data[at + 40] ^= 0xFF  # inside a message of a middle chunk (uncompressed)
+    mcap.write_bytes(bytes(data))
+    with pytest.raises(BagError, match=r"chunk at byte \d+ fails its CRC check"):
+        read_bag(bad)
+    assert read_bag(path).complete

@@ -97,17 +97,24 @@ def test_latitude_sources_in_order(tmp_path: Path) -> None:
         "four_position", 1.0, math.radians(40.0), dwell_time=10.0, gyro=tactical_gyro(20.0)
     )
     streams = simulate_streams(spec)
-    with_fix = tmp_path / "with_fix"
+    with_fix = tmp_path / "with_fix"  # NorthFix, request and NavSatFix
     write_synthetic_bag(with_fix, spec, streams=streams)
-    n_fix = len(read_bag(with_fix).navsat["/nfs/fix"].latitude_deg)
-    assert replay(with_fix).latitude_source == f"/nfs/fix (mean of {n_fix})"
+    assert replay(with_fix).latitude_source == "recorded NorthFix"  # what the live fix used
     over = replay(with_fix, latitude_override_deg=41.0)
     assert over.latitude_source == "--latitude" and over.fix.latitude == math.radians(41.0)
-    recorded_only = tmp_path / "recorded_only"
-    write_synthetic_bag(recorded_only, spec, streams=streams, navsat=False)
-    assert replay(recorded_only).latitude_source == "recorded NorthFix"
+    file = replay(with_fix, overrides={"latitude_deg": 39.0})
+    assert file.latitude_source == "--params latitude_deg"
+    assert file.fix.latitude == math.radians(39.0)
+    request_only = tmp_path / "request_only"  # a fix that failed: its request still says
+    write_synthetic_bag(request_only, spec, streams=streams, record_fix=False)
+    assert replay(request_only).latitude_source == "recorded request (simulated)"
+    assert replay(request_only).scheme_source == "recorded request"
+    navsat_only = tmp_path / "navsat_only"  # another recorder
+    write_synthetic_bag(navsat_only, spec, streams=streams, recorder="rosbags")
+    n_fix = len(read_bag(navsat_only).navsat["/nfs/fix"].latitude_deg)
+    assert replay(navsat_only).latitude_source == f"/nfs/fix (mean of {n_fix})"
     bare = tmp_path / "bare"
-    write_synthetic_bag(bare, spec, streams=streams, navsat=False, record_fix=False)
+    write_synthetic_bag(bare, spec, streams=streams, navsat=False, recorder="rosbags")
     with pytest.raises(EstimationError, match="no latitude"):
         replay(bare)
     params = OrchestratorConfig.from_mapping({"latitude_deg": 40.0})
