@@ -10,6 +10,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "drivers": ("nfs_ros.bench.drivers", "parser throughput and 1 kHz end-to-end driver test"),
     "stamps": ("nfs_ros.bench.stamps", "gyro sample stamps: spacing jitter, gaps, anchoring"),
     "system": ("nfs_ros.bench.system", "ingestion, replay throughput, fix overhead"),
+    "replay": ("nfs_ros.bench.system_replay", "replay vs rosbags; replay --check over 100 bags"),
     "allan": ("nfs_ros.bench.allan", "Allan deviation speed and memory vs allantools"),
     "faults": ("nfs_ros.bench.faults", "bad requests, files, bags, signals, devices: handled?"),
 }

@@ -30,7 +30,7 @@ import numpy as np
 from nfs_ros.core.schemes import plan
 from nfs_ros.core.types import SCHEMES
 
-TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 3.0, "overhead": 0.10}
+TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 5.0, "overhead": 0.10}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

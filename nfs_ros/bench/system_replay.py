@@ -1,17 +1,29 @@
-"""Replay throughput: ``replay`` against a plain rosbags read + deserialize loop, same bag.
+"""Replay throughput and the regression gate's speed.
 
-Called by ``./nfs bench system`` (nfs_ros/bench/system.py prints it); runnable alone with
-``./nfs exec python -m nfs_ros.bench.system_replay``.
+- ``bench_replay``: ``replay`` of a 10-minute 1 kHz bag against a plain rosbags read +
+  deserialize loop over the same bag, in the same run (target: ≥ 5× faster);
+- ``bench_check``: ``./nfs replay --check`` (one process) over 100 one-minute 1 kHz bags
+  (target: ≤ 30 s on 2 cores).
+
+``./nfs bench system`` prints ``bench_replay`` (nfs_ros/bench/system.py); ``./nfs bench replay``
+runs both (``--parts replay,check``).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+RATIO_TARGET = 5.0
+CHECK_TARGET_S = 30.0
 
 
 def bench_replay(duration_s: float = 600.0, rate_hz: float = 1000.0) -> dict[str, Any]:
@@ -20,7 +32,7 @@ def bench_replay(duration_s: float = 600.0, rate_hz: float = 1000.0) -> dict[str
     Returns:
         Figures: message counts, bag size, seconds and messages/s of ``replay`` (read, decode,
         segment, solve) and of the rosbags loop (AnyReader.messages + deserialize, nothing
-        else), their ratio (target ≥ 3), and the fix found against the truth.
+        else), their ratio (target ≥ 5), and the fix found against the truth.
     """
     from rosbags.highlevel import AnyReader
 
@@ -75,10 +87,105 @@ def bench_replay(duration_s: float = 600.0, rate_hz: float = 1000.0) -> dict[str
         "replay_s": replay_s,
         "replay_msgs_per_s": count_plain / replay_s,
         "ratio": plain_s / replay_s,
-        "target_ratio": 3.0,
+        "target_ratio": RATIO_TARGET,
         "azimuth_error_deg": error,
         "sigma_deg": math.degrees(math.sqrt(result.fix.variance)),
     }
+
+
+def bench_check(
+    bags: int = 100, duration_s: float = 60.0, rate_hz: float = 1000.0, distinct: int = 5
+) -> dict[str, Any]:
+    """``./nfs replay --check DIR`` as a CI job runs it, over ``bags`` recorded fixes.
+
+    ``distinct`` simulated fixes (the four fixed-position schemes, other seeds) of
+    ``duration_s`` each, written as the orchestrator records them (uncompressed, with their
+    NorthFix and parameters), copied to make ``bags``; the check runs in a subprocess, timed
+    whole (interpreter start included).
+
+    Returns:
+        Figures: bags, messages and MB checked, seconds, bags/s, the exit code and the counts of
+        each status (every bag must be ok), against the target.
+    """
+    from nfs_ros.bag.synthetic import SyntheticFix, tactical_gyro, write_synthetic_bag
+    from nfs_ros.core.schemes import plan
+
+    schemes = ("four_position", "two_position", "symmetric_two_position", "multi_position")
+    with tempfile.TemporaryDirectory(prefix="nfs_bench_check_") as tmp:
+        root = Path(tmp)
+        t0 = time.perf_counter()
+        originals = []
+        for i in range(distinct):
+            scheme = schemes[i % len(schemes)]
+            stops = len(plan(scheme, 1.0, positions=6))  # ~6 s of move + settle each
+            dwell = max(1.0, (duration_s - stops * 6.0) / stops)
+            spec = SyntheticFix(
+                scheme, math.radians(20.0 + 67.0 * i), math.radians(45.0), dwell,
+                tactical_gyro(rate_hz), joint_hz=50.0, positions=6, seed=100 + i,
+            )  # fmt: skip
+            originals.append(root / f"fix_{i:03d}")
+            write_synthetic_bag(originals[-1], spec)
+        for i in range(distinct, bags):
+            shutil.copytree(originals[i % distinct], root / f"fix_{i:03d}")
+        prepared = time.perf_counter() - t0
+        size = sum(f.stat().st_size for f in root.rglob("*") if f.is_file())
+        t1 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-m", "nfs_ros.cli.main", "replay", "--check", "--json", str(root)],
+            capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        check_s = time.perf_counter() - t1
+    lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    statuses: dict[str, int] = {}
+    for line in lines:
+        statuses[line["status"]] = statuses.get(line["status"], 0) + 1
+    worst = max((max((d["relative"] or 0.0) for d in x["differences"].values()) for x in lines
+                 if x["differences"]), default=math.nan)  # fmt: skip
+    return {
+        "bags": bags,
+        "distinct_fixes": distinct,
+        "bag_duration_s": duration_s,
+        "rate_hz": rate_hz,
+        "total_mb": size / 1e6,
+        "prepare_s": prepared,
+        "check_s": check_s,
+        "bags_per_s": bags / check_s,
+        "exit_code": proc.returncode,
+        "statuses": statuses,
+        "worst_relative_difference": worst,
+        "target_s": CHECK_TARGET_S,
+        "stderr": proc.stderr.strip()[-300:],
+    }
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `nfs bench replay`."""
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    parser.add_argument("--parts", default="replay,check", help="replay, check or both")
+    parser.add_argument("--replay-duration", type=float, default=600.0, help="s of bag")
+    parser.add_argument("--check-bags", type=int, default=100, help="bags for --check")
+    parser.add_argument("--check-duration", type=float, default=60.0, help="s per bag")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the parts asked for and print their figures."""
+    parts = {p.strip() for p in args.parts.split(",")}
+    rows = []
+    if "replay" in parts:
+        rows.append({"part": "replay", **bench_replay(args.replay_duration)})
+    if "check" in parts:
+        check = bench_check(args.check_bags, args.check_duration)
+        rows.append({"part": "replay --check", **check})
+    for row in rows:
+        if args.json:
+            print(json.dumps(row), flush=True)
+            continue
+        print(f"== {row['part']}")
+        for key, value in row.items():
+            if key != "part":
+                shown = f"{value:.4g}" if isinstance(value, float) else value
+                print(f"  {key:<28} {shown}")
+    return 0
 
 
 if __name__ == "__main__":
