@@ -1,6 +1,8 @@
 """The bag of one fix: the raw streams as received, the NavSatFix and the `heading` result.
 
 Each topic is declared with the QoS its publishers offered, so `ros2 bag play` offers the same.
+The bag also records the parameters, request, version and plan of the fix (custom_data, see
+nfs_ros/bag/provenance.py), so that `./nfs replay BAG` reproduces it without `--params`.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Any
 from rclpy.node import Node
 
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.schemes import plan
 from nfs_ros.errors import NfsError
 from nfs_ros.nodes.qos import LATCHED_QOS, STREAM_QOS
 from nfs_ros.orchestration.requests import FixRequest
@@ -29,12 +32,21 @@ def open_recorder(
     """A new open bag for the fix, or None when `record` is off."""
     if not config.record:
         return None
+    from nfs_ros.bag import provenance
     from nfs_ros.bag.recorder import BagRecorder
 
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
     path = Path(config.bag_dir) / f"nfs_fix_{stamp}_{request.scheme}"
     path.parent.mkdir(parents=True, exist_ok=True)
-    recorder = BagRecorder(path).open()
+    planned = [] if config.passive else plan(
+        request.scheme, request.dwell_time,
+        resolve_quadrant=config.resolve_quadrant, positions=config.multi_position_count,
+    )  # fmt: skip
+    custom = provenance.custom_data(
+        config, scheme=request.scheme, dwell_time=request.dwell_time, latitude=request.latitude,
+        latitude_source=request.latitude_source, scheme_given=request.scheme_given, plan=planned,
+    )  # fmt: skip
+    recorder = BagRecorder(path, custom_data=custom).open()
     for subscription, msgtype in streams.raw_subscriptions():
         topic = subscription.topic_name
         offered = [info.qos_profile for info in node.get_publishers_info_by_topic(topic)]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -12,6 +13,9 @@ pytestmark = pytest.mark.system
 
 
 def test_service_fix_is_correct_published_recorded_and_replays_exactly(harness: Harness) -> None:
+    from foxglove import foxglove_read
+
+    from nfs_ros.bag.check import check_bag
     from nfs_ros.bag.replay import replay
 
     answer = harness.call_find_north()
@@ -37,13 +41,18 @@ def test_service_fix_is_correct_published_recorded_and_replays_exactly(harness: 
     assert any(s.state_name == "measuring" for s in harness.statuses)
     assert any(s.state_name == "done" for s in harness.statuses)
 
-    # The bag the fix recorded replays offline to the same fix.
+    # The bag the fix recorded replays offline, by itself, to the same fix.
     bag = answer.message.rsplit("; bag ", 1)[1]
-    again = replay(bag, params=harness.system.orchestrator.config)
+    again = replay(bag)
+    assert again.params_source.startswith("recorded in the bag")
+    assert repr(again.params) == repr(harness.system.orchestrator.config)  # NaN latitude
     assert again.azimuth == pytest.approx(fix.azimuth, abs=1e-9)
     assert again.fix.variance == pytest.approx(fix.variance, rel=1e-9)
     assert again.scheme_source == "recorded NorthFix"
     assert len(again.dwells) == 4
+    assert check_bag(Path(bag)).ok
+    counts, _ = foxglove_read(Path(bag))  # as Foxglove's tools read it, CRCs and schemas
+    assert counts["/nfs/heading"] == 1 and counts["/nfs/gyro/rate"] > 1000
 
 
 def test_action_gives_feedback_and_a_fix(harness: Harness) -> None:
@@ -137,7 +146,7 @@ def test_adaptive_fix_replays_exactly(harness: Harness) -> None:
     error = angle_error_deg(math.degrees(fix.azimuth), harness.truth_deg)
     assert abs(error) < 4.0 * math.degrees(math.sqrt(fix.variance))
     bag = answer.message.rsplit("; bag ", 1)[1]
-    again = replay(bag, params=harness.system.orchestrator.config)
+    again = replay(bag)
     assert again.azimuth == pytest.approx(fix.azimuth, abs=1e-9)
     assert again.fix.variance == pytest.approx(fix.variance, rel=1e-9)
 
