@@ -278,7 +278,8 @@ class BagRecorder:
             if channel is None:
                 raise BagError(f"{self.path}: topic {topic} not registered (add_topic first)")
             stamp = int(log_time_ns)
-            writer.add_message(channel, stamp, bytes(data), stamp, self._pending[topic])
+            sequence = self._counts[topic] + self._pending[topic]
+            writer.add_message(channel, stamp, bytes(data), stamp, sequence)
             self._pending[topic] += 1
             self._first_ns = min(self._first_ns, stamp)
             self._last_ns = max(self._last_ns, stamp)
@@ -321,11 +322,14 @@ class BagRecorder:
 
     def _flush_locked(self) -> None:
         assert self._writer is not None
-        self._writer.flush()  # the chunk, its message indexes, then the file's buffer to the OS
-        self._chunk_opened = time.monotonic()
-        if self._pending_bytes:
-            self._commit_pending()
-            self._write_metadata(final=False)
+        try:
+            self._writer.flush()  # the chunk, its message indexes, the file's buffer to the OS
+            self._chunk_opened = time.monotonic()
+            if self._pending_bytes:
+                self._commit_pending()
+                self._write_metadata(final=False)
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot write the bag ({exc})") from exc
 
     def _flush_loop(self) -> None:
         while not self._stop.wait(self.flush_period / 4.0):

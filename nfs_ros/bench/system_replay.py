@@ -14,7 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -62,15 +65,15 @@ def bench_replay(duration_s: float = 600.0, rate_hz: float = 1000.0) -> dict[str
         t2 = time.perf_counter()
         size = sum(f.stat().st_size for f in path.iterdir())
         typestore = nfs_typestore()
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.process_time()
         count_plain = 0
         with AnyReader([path], default_typestore=typestore) as reader:
             for connection, _, raw in reader.messages():
                 reader.deserialize(raw, connection.msgtype)
                 count_plain += 1
-        t4 = time.perf_counter()
+        t4, c4 = time.perf_counter(), time.process_time()
         result = replay(path)
-        t5 = time.perf_counter()
+        t5, c5 = time.perf_counter(), time.process_time()
     plain_s, replay_s = t4 - t3, t5 - t4
     error = math.degrees(math.remainder(result.fix.azimuth - truth, math.tau))
     return {
@@ -87,6 +90,10 @@ def bench_replay(duration_s: float = 600.0, rate_hz: float = 1000.0) -> dict[str
         "replay_s": replay_s,
         "replay_msgs_per_s": count_plain / replay_s,
         "ratio": plain_s / replay_s,
+        "rosbags_loop_cpu_s": c4 - c3,
+        "replay_cpu_s": c5 - c4,
+        "cpu_ratio": (c4 - c3) / (c5 - c4),
+        "load_average_1min": os.getloadavg()[0],
         "target_ratio": RATIO_TARGET,
         "azimuth_error_deg": error,
         "sigma_deg": math.degrees(math.sqrt(result.fix.variance)),
@@ -130,11 +137,15 @@ def bench_check(
         prepared = time.perf_counter() - t0
         size = sum(f.stat().st_size for f in root.rglob("*") if f.is_file())
         t1 = time.perf_counter()
+        cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         proc = subprocess.run(
             [sys.executable, "-m", "nfs_ros.cli.main", "replay", "--check", "--json", str(root)],
             capture_output=True, text=True, check=False,
         )  # fmt: skip
         check_s = time.perf_counter() - t1
+        cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # CPU time: what the check costs on an idle machine whatever else shares the cores now
+    cpu_s = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
     statuses: dict[str, int] = {}
     for line in lines:
@@ -149,7 +160,10 @@ def bench_check(
         "total_mb": size / 1e6,
         "prepare_s": prepared,
         "check_s": check_s,
+        "check_cpu_s": cpu_s,
+        "load_average_1min": os.getloadavg()[0],
         "bags_per_s": bags / check_s,
+        "per_bag_s_median": statistics.median(x["seconds"] for x in lines) if lines else math.nan,
         "exit_code": proc.returncode,
         "statuses": statuses,
         "worst_relative_difference": worst,
