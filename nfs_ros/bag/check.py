@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -219,3 +219,34 @@ def summary_line(results: list[CheckResult], tolerance: float, seconds: float) -
         f"{len(results)} bags in {seconds:.1f} s: {shown or 'none'} "
         f"(tolerance {tolerance:g} relative)"
     )
+
+
+def check_bags(
+    bags: Sequence[Path],
+    *,
+    jobs: int = 1,
+    overrides: Mapping[str, Any] | None = None,
+    overrides_name: str = "--params",
+    latitude_override_deg: float | None = None,
+    tolerance: float = DEFAULT_TOLERANCE,
+) -> Iterator[CheckResult]:
+    """``check_bag`` of every bag, in order; ``jobs`` > 1 spreads them over that many worker
+    processes (each checks many bags: no interpreter start per bag)."""
+    options = {
+        "overrides": overrides,
+        "overrides_name": overrides_name,
+        "latitude_override_deg": latitude_override_deg,
+        "tolerance": tolerance,
+    }
+    if jobs <= 1 or len(bags) <= 1:
+        for bag in bags:
+            yield check_bag(bag, **options)  # type: ignore[arg-type]
+        return
+    import functools
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    work = functools.partial(check_bag, **options)  # type: ignore[arg-type]
+    context = multiprocessing.get_context("fork")  # the workers inherit the imports
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        yield from pool.map(work, bags, chunksize=1)

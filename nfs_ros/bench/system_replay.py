@@ -101,14 +101,18 @@ def bench_replay(duration_s: float = 600.0, rate_hz: float = 1000.0) -> dict[str
 
 
 def bench_check(
-    bags: int = 100, duration_s: float = 60.0, rate_hz: float = 1000.0, distinct: int = 5
+    bags: int = 100,
+    duration_s: float = 60.0,
+    rate_hz: float = 1000.0,
+    distinct: int = 5,
+    jobs: int = 2,
 ) -> dict[str, Any]:
     """``./nfs replay --check DIR`` as a CI job runs it, over ``bags`` recorded fixes.
 
     ``distinct`` simulated fixes (the four fixed-position schemes, other seeds) of
     ``duration_s`` each, written as the orchestrator records them (uncompressed, with their
-    NorthFix and parameters), copied to make ``bags``; the check runs in a subprocess, timed
-    whole (interpreter start included).
+    NorthFix and parameters), copied to make ``bags``; the check runs in a subprocess with
+    ``jobs`` workers (2 cores: 2), timed whole (interpreter start included).
 
     Returns:
         Figures: bags, messages and MB checked, seconds, bags/s, the exit code and the counts of
@@ -139,7 +143,8 @@ def bench_check(
         t1 = time.perf_counter()
         cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         proc = subprocess.run(
-            [sys.executable, "-m", "nfs_ros.cli.main", "replay", "--check", "--json", str(root)],
+            [sys.executable, "-m", "nfs_ros.cli.main", "replay", "--check", "--json",
+             "--jobs", str(jobs), str(root)],
             capture_output=True, text=True, check=False,
         )  # fmt: skip
         check_s = time.perf_counter() - t1
@@ -154,6 +159,7 @@ def bench_check(
                  if x["differences"]), default=math.nan)  # fmt: skip
     return {
         "bags": bags,
+        "jobs": jobs,
         "distinct_fixes": distinct,
         "bag_duration_s": duration_s,
         "rate_hz": rate_hz,
@@ -179,6 +185,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--replay-duration", type=float, default=600.0, help="s of bag")
     parser.add_argument("--check-bags", type=int, default=100, help="bags for --check")
     parser.add_argument("--check-duration", type=float, default=60.0, help="s per bag")
+    parser.add_argument("--check-jobs", type=int, default=2, help="--check worker processes")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -188,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
     if "replay" in parts:
         rows.append({"part": "replay", **bench_replay(args.replay_duration)})
     if "check" in parts:
-        check = bench_check(args.check_bags, args.check_duration)
+        check = bench_check(args.check_bags, args.check_duration, jobs=args.check_jobs)
         rows.append({"part": "replay --check", **check})
     for row in rows:
         if args.json:

@@ -51,6 +51,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "or unreadable bag",
     )
     parser.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="--check: worker processes sharing the bags (default 1: all in this process)",
+    )
+    parser.add_argument(
         "--tolerance",
         type=float,
         default=None,
@@ -106,7 +113,7 @@ def _check(args: argparse.Namespace, overrides: dict[str, Any], name: str) -> in
     from nfs_ros.bag.check import (
         DEFAULT_TOLERANCE,
         TABLE_HEADER,
-        check_bag,
+        check_bags,
         find_bags,
         format_row,
         summary_line,
@@ -124,15 +131,17 @@ def _check(args: argparse.Namespace, overrides: dict[str, Any], name: str) -> in
     start = time.perf_counter()
     if not args.json:
         print(TABLE_HEADER, flush=True)
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
     results = []
-    for bag in bags:
-        result = check_bag(
-            bag,
-            overrides=overrides,
-            overrides_name=name,
-            latitude_override_deg=args.latitude,
-            tolerance=tolerance,
-        )
+    for result in check_bags(
+        bags,
+        jobs=args.jobs,
+        overrides=overrides,
+        overrides_name=name,
+        latitude_override_deg=args.latitude,
+        tolerance=tolerance,
+    ):
         results.append(result)
         if args.json:
             print(json.dumps(result.to_json(), allow_nan=False), flush=True)

@@ -97,6 +97,12 @@ def test_good_bags_pass_and_the_tolerance_is_an_option(
     assert main(["replay", "--check", changed, "--tolerance", "1e-6"]) == 0
     assert main(["replay", "--check", changed]) == 1
     capsys.readouterr()
+    # two worker processes: the same verdicts, in the same order
+    assert main(["replay", "--check", "--json", "--jobs", "2", *good, changed]) == 1
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(Path(x["bag"]).name, x["status"]) for x in lines] == [
+        ("a_good", "ok"), ("b_good", "ok"), ("c_noise_changed", "mismatch"),
+    ]  # fmt: skip
 
 
 def test_bags_are_found_at_any_depth_and_missing_ones_are_errors(folder: Path) -> None:
