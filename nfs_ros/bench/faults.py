@@ -232,7 +232,8 @@ class FaultBench:
             ("--scheme nonsense", ["--scheme", "nonsense"], "unknown scheme"),
             ("--dwell 1e9 (jams the system if accepted)", ["--dwell", "1e9"], "dwell"),
             ("--dwell 5000 (beyond dwell_time's range)", ["--dwell", "5000"], "dwell"),
-            ("--dwell 0.1 (below min_dwell)", ["--dwell", "0.1"], "min_dwell"),
+            ("two_position --dwell 1 (quadrant below min_dwell)", ["--scheme", "two_position",
+             "--dwell", "1"], "min_dwell"),
             ("multi_position --dwell 3000 (beyond max_fix_time)", ["--scheme", "multi_position",
              "--dwell", "3000"], "max_fix_time"),
         ]  # fmt: skip
@@ -375,7 +376,7 @@ class FaultBench:
                  ("turntable/joint_states",))  # fmt: skip
         damaged["joint states out of order"] = (swapped, "flag", "joint_states")
         reverse = make("time reversed")
-        copy_bag(good, reverse, lambda t, i, log, s: (log, 4_000_000_000 * second - s), streams)
+        copy_bag(good, reverse, lambda t, i, log, s: (log, 3_700_000_000 * second - s), streams)
         damaged["time reversed"] = (reverse, "refuse", "backwards")
         for i, path in enumerate(self.killed_bags[:2]):
             damaged[f"recording killed by SIGKILL #{i + 1}"] = (path, "refuse", "truncated")
