@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -124,7 +125,18 @@ def test_no_latitude_no_fix(harness: Harness) -> None:
     navsat = harness.system._navsat_node
     assert navsat is not None
     harness.system._executor.remove_node(navsat)
-    harness.system.orchestrator.streams.forget_navsat()
+    streams = harness.system.orchestrator.streams
+    # A NavSatFix already in flight may still arrive after the removal: forget every one until
+    # none has come for longer than the publisher's 1 s period.
+    quiet_since = [time.monotonic()]
+
+    def quiet() -> bool:
+        if streams.navsat_latitude() is not None:
+            streams.forget_navsat()
+            quiet_since[0] = time.monotonic()
+        return time.monotonic() - quiet_since[0] > 1.5
+
+    wait_until(quiet, 15.0, "the NavSatFix stream to go quiet")
     answer = harness.call_find_north()
     assert not answer.success
     assert "no latitude" in answer.message
