@@ -32,6 +32,9 @@
   <!-- rosbags (bag recording, on by default, and replay) is on PyPI only: the key installs it
        with pip; the code needs rosbags >= 0.11 (README, "Use it in your robot"). -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- mcap (Foxglove's MCAP library: bag reading and writing) has no key of its own: the pip key
+       mcap-ros2-support installs it as its dependency. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <!-- a free ROS_DOMAIN_ID per process: ./nfs demo and the tests -->
   <exec_depend>domain_coordinator</exec_depend>

@@ -25,6 +25,8 @@ IMPORT_KEYS = {
     "matplotlib": "python3-matplotlib",
     "scipy": "python3-scipy",
     "rosbags": "python3-rosbags-pip",
+    # no key installs mcap alone; mcap-ros2-support's pip key brings mcap as its dependency
+    "mcap": "mcap-ros2-support",
 }
 # imported only by `./nfs bench` (a development tool, not installed behaviour) or as a fallback
 # that rosbags' own dependencies provide
