@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 from ament_index_python.packages import get_package_prefix
+from lifecycle_msgs.msg import State as LifecycleState
+from lifecycle_msgs.srv import GetState
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -83,6 +85,16 @@ def test_readme_service_call_and_action_goal_work_as_written(
         while len(seen) < 3 and time.monotonic() < deadline and process.poll() is None:
             executor.spin_once(timeout_sec=0.2)
         assert len(seen) == 3, (seen, (tmp_path / "bringup.log").read_text()[-2000:])
+
+        # the service appears on configure, requests are served once active (lifecycle): wait
+        get_state = node.create_client(GetState, "/nfs/orchestrator/get_state")
+        assert get_state.wait_for_service(timeout_sec=TIMEOUT)
+        state = None
+        while state != LifecycleState.PRIMARY_STATE_ACTIVE and time.monotonic() < deadline:
+            asked = get_state.call_async(GetState.Request())
+            executor.spin_until_future_complete(asked, timeout_sec=2.0)
+            state = asked.result().current_state.id if asked.result() is not None else None
+        assert state == LifecycleState.PRIMARY_STATE_ACTIVE, state
 
         name, type_name, request = service
         assert re.fullmatch(r"/nfs/find_north", name) and type_name.endswith("srv/FindNorth")
