@@ -11,3 +11,14 @@ Layers (imports only go downwards):
   cli/        the `./nfs` subcommands
   bench/      the `./nfs bench ...` benchmarks
 """
+
+import os
+
+# One BLAS thread. Our matrices are small (a few dwells) and our long arrays are streamed in
+# cache-sized chunks, so BLAS threads never pay; on a robot's shared cores (and on 2-core CI) the
+# spinning OpenBLAS workers stole the CPU from the DDS threads and made np.dot 3-13x slower under
+# load. setdefault: a user's explicit setting wins. Effective only before numpy is first imported,
+# which is the case for every nfs_ros executable (rclpy does not import numpy).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+del _var
