@@ -419,11 +419,16 @@ class FaultBench:
         state = self.observer.last_state()
         system.process.signal(signum)
         fault = time.monotonic()
+        finished = None
         if signum == signal.SIGSTOP:
-            time.sleep(self.rng.uniform(3.0, 6.0))
-        finished = client.wait(FIX_LIMIT, since=fault)
-        if signum == signal.SIGSTOP:
+            # Freeze the server for 3-6 s, but time the client while it is frozen: it should give
+            # up on the silent server before the freeze ends, and its exit time is the figure.
+            freeze = fault + self.rng.uniform(3.0, 6.0)
+            finished = client.wait(freeze - fault, since=fault)
+            time.sleep(max(0.0, freeze - time.monotonic()))
             system.process.signal(signal.SIGCONT)
+        if finished is None:
+            finished = client.wait(FIX_LIMIT, since=fault)
         if finished is None:
             client.end(1.0)
             self.add(group, name, False, f"client still waiting (signal while {state})")
