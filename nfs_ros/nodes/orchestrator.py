@@ -8,14 +8,12 @@ publishers (orchestration/outputs.py), the bag (orchestration/recording.py) and 
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from nfs_interfaces.action import FindNorth as FindNorthAction
 from nfs_interfaces.msg import NorthFix
@@ -29,12 +27,13 @@ from rcl_interfaces.msg import (
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig, ParamSpec
 from nfs_ros.errors import ConfigError, FixAbortedError
+from nfs_ros.nodes.lifecycle import ManagedNode, run_managed_node
 from nfs_ros.orchestration.diagnostics import north_finder_status
 from nfs_ros.orchestration.guards import check_streams, never_received
 from nfs_ros.orchestration.outputs import FixOutputs
@@ -46,7 +45,6 @@ from nfs_ros.orchestration.sequence import FixSequence, never
 from nfs_ros.orchestration.streams import StreamInputs
 from nfs_ros.orchestration.turntable import RotateClient, Ticker
 from nfs_ros.orchestration.vehicle import VehicleFix
-from nfs_ros.params.files import node_main_argv
 
 DIAGNOSTICS_PERIOD = 1.0  # s
 BUSY = "busy: a fix is already in progress"
@@ -81,7 +79,7 @@ class _Endpoints:
     timers: list[Any]
 
 
-class Orchestrator(LifecycleNode):
+class Orchestrator(ManagedNode):
     """North-finder orchestrator, a managed node (see the module docstring).
 
     Configure subscribes to the streams and offers `find_north` (service and action); requests
@@ -190,20 +188,6 @@ class Orchestrator(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
-    def start(self) -> bool:
-        """Configure and activate (what ``autostart`` does); False if a transition failed."""
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            return False
-        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
 
     def _teardown(self) -> None:
         """Stop the intake, close a fix's bag still open (shutdown mid-fix), destroy endpoints."""
@@ -415,27 +399,9 @@ class Orchestrator(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """`ros2 run nfs_ros orchestrator`: init, build, autostart, spin, clean up (Jazzy style)."""
-    # its --params-file files checked for this node first: a bad value is one line, not a trace
-    rclpy.init(args=node_main_argv(sys.argv if args is None else args, "orchestrator"))
-    node: Orchestrator | None = None
-    code = 0
-    try:
-        node = Orchestrator()
-        # Every callback is short or a coroutine (the sequence awaits), so one thread serves
-        # them; the 1 kHz streams have their own intake thread.
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if bool(node.get_parameter("autostart").value) and not node.start():
-            node.get_logger().error("start-up failed; staying unconfigured (see the reason above)")
-            code = 1
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # Every callback is short or a coroutine (the sequence awaits), so one thread serves them;
+    # the 1 kHz streams have their own intake thread.
+    return run_managed_node(Orchestrator, SingleThreadedExecutor, args, name="orchestrator")
 
 
 if __name__ == "__main__":

@@ -8,15 +8,11 @@ cleanup and shutdown. Subclasses add their parameters, protocol and topics. ``ru
 
 from __future__ import annotations
 
-import gc
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
-import rclpy
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -24,21 +20,21 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
 from nfs_ros.errors import ConfigError, NfsError, TransportError
 from nfs_ros.nodes.diagnostics import ERROR, OK, DeviceDiagnostics
+from nfs_ros.nodes.lifecycle import ManagedNode, run_managed_node
 from nfs_ros.nodes.qos import STREAM_QOS
-from nfs_ros.params.files import node_main_argv
 from nfs_ros.transport.serial_port import LinkState, SerialConfig, SerialTransport
 
 PORT_WAIT_LOG_PERIOD = 5.0  # s between log lines while configure waits for a missing port
 
 
-class SerialDriverNode(LifecycleNode):
+class SerialDriverNode(ManagedNode):
     """Base of gyro_driver, inclinometer_driver and turntable."""
 
     #: human-readable device name for diagnostics
@@ -384,50 +380,16 @@ class SerialDriverNode(LifecycleNode):
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
-
     def destroy_node(self) -> None:
         """Close the port before the node goes."""
         self._teardown()
         super().destroy_node()
 
-    def start(self) -> bool:
-        """Configure and activate (what ``autostart`` does); False if a transition failed."""
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            return False
-        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
-
 
 def run_node(node_cls: Callable[[], SerialDriverNode], args: Sequence[str] | None = None) -> int:
-    """The main() of a driver: init, build, autostart, spin, clean up (Jazzy style)."""
-    argv = list(args) if args is not None else sys.argv
-    rclpy.init(args=node_main_argv(argv, Path(argv[0]).name) if argv else argv)
-    node = None
-    code = 0
-    try:
-        node = node_cls()
-        executor = MultiThreadedExecutor()
-        executor.add_node(node)
-        if bool(node.param("autostart")) and not node.start():
-            node.get_logger().error("start-up failed; staying unconfigured (see the reason above)")
-            code = 1
-        # A full collection walks every object of rclpy, numpy, ... (27 ms measured in the gyro
-        # driver), stopping the serial reader; objects alive after start-up are never garbage.
-        gc.freeze()
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """The main() of a driver: its callbacks (serial reader hand-off, services, timers) may
+    block briefly, so several threads serve them."""
+    return run_managed_node(node_cls, MultiThreadedExecutor, args)
 
 
 def finite(name: str, value: float) -> float:
