@@ -1,8 +1,9 @@
 """The orchestrator's parameters in one place: names, defaults, ranges, descriptions.
 
 The node declares exactly these (with their descriptions and ranges), `./nfs replay --params`
-reads the same YAML through :func:`load_orchestrator_params`, and both build the frozen
-:class:`OrchestratorConfig` from them, so live and replay cannot disagree on a default.
+checks the same YAML with rcl's section rules (``nfs_ros.params.files.orchestrator_values``),
+and both build the frozen :class:`OrchestratorConfig` from them, so live and replay cannot
+disagree on a default.
 """
 
 from __future__ import annotations
@@ -10,7 +11,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from nfs_ros.core.types import SCHEMES, ErrorModel
@@ -353,61 +353,3 @@ def _checked(spec: ParamSpec, value: Any) -> float | int | bool | str:
     ):
         raise ConfigError(f"{spec.name}={number} outside [{spec.low}, {spec.high}]")
     return number
-
-
-def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested YAML mappings to dotted names: {'gyro': {'arw': 1}} -> {'gyro.arw': 1}."""
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, f"{name}."))
-        else:
-            flat[name] = value
-    return flat
-
-
-def load_params_file(path: Path, node_name: str) -> dict[str, Any]:
-    """The dotted parameters of ``node_name`` in a ROS parameter YAML.
-
-    Accepts the node name (with or without a namespace, e.g. ``/nfs/orchestrator``) or ``/**``
-    as the top key; node-specific values override ``/**`` ones.
-
-    Raises:
-        ConfigError: missing or unreadable file, or no ros__parameters for the node.
-    """
-    import yaml
-
-    try:
-        document = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"cannot read parameter file {path}: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"parameter file {path} is not valid YAML: {exc}") from exc
-    if not isinstance(document, Mapping):
-        raise ConfigError(f"parameter file {path} has no top-level mapping")
-    found: dict[str, Any] = {}
-    matched = False
-    for key in sorted(document, key=lambda k: k != "/**"):  # '/**' first, node keys override
-        if key == "/**" or str(key).rstrip("/").split("/")[-1] == node_name:
-            section = document[key]
-            params = section.get("ros__parameters") if isinstance(section, Mapping) else None
-            if not isinstance(params, Mapping):
-                raise ConfigError(f"{path}: '{key}' has no ros__parameters mapping")
-            found.update(flatten(params))
-            matched = True
-    if not matched:
-        raise ConfigError(f"{path}: no '{node_name}' or '/**' section")
-    return found
-
-
-def load_orchestrator_params(path: Path | None) -> OrchestratorConfig:
-    """The orchestrator's configuration from a parameter file (None: all defaults).
-
-    Keys of other nodes in a shared ``/**`` section (``sim.*``, ``port``...) are ignored.
-    """
-    if path is None:
-        return OrchestratorConfig.from_mapping({})
-    values = load_params_file(path, NODE_NAME)
-    own = {k: v for k, v in values.items() if k in PARAM_SPECS}
-    return OrchestratorConfig.from_mapping(own)

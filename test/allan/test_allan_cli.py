@@ -15,8 +15,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from nfs_ros.bag.reader import read_imu
 from nfs_ros.cli.main import main
-from nfs_ros.core.config import load_params_file
 from nfs_ros.errors import BagError
+from nfs_ros.params.files import orchestrator_values
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -197,7 +197,7 @@ def test_write_params_keeps_other_keys_and_comments(
     assert (
         run_cli([tmp_path / "r.npy", "--rate", RATE_HZ, "--write-params", fresh], capsys)[0] == 0
     )
-    assert load_params_file(fresh, "orchestrator")["gyro.arw_deg_per_sqrt_h"] > 0.0
+    assert orchestrator_values(fresh)["gyro.arw_deg_per_sqrt_h"] > 0.0
 
 
 def test_plot_is_written(

@@ -10,9 +10,8 @@ import pytest
 import yaml
 
 from nfs_ros.cli.params_yaml import format_value, update_parameters
-from nfs_ros.core.config import load_orchestrator_params, load_params_file
 from nfs_ros.errors import ConfigError
-from nfs_ros.params.files import load_orchestrator_config
+from nfs_ros.params.files import load_orchestrator_config, orchestrator_values
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "config" / "orchestrator.yaml"
@@ -38,8 +37,8 @@ def test_shipped_config_keeps_every_comment_and_line(tmp_path: Path) -> None:
     assert all(a.split(":")[0] == r.split(":")[0] for a, r in zip(added, removed, strict=True))
     assert len(after.splitlines()) == len(before.splitlines())
     assert "arw_deg_per_sqrt_h: 0.0123456  # fit ±1 %" in after
-    load_orchestrator_params(params)  # the node accepts it
-    assert load_params_file(params, "orchestrator")["gyro.arw_deg_per_sqrt_h"] == 0.0123456
+    load_orchestrator_config(params)  # the node accepts it
+    assert orchestrator_values(params)["gyro.arw_deg_per_sqrt_h"] == 0.0123456
     gyro = yaml.safe_load(after)["/**/orchestrator"]["ros__parameters"]["gyro"]
     assert gyro["arw_deg_per_sqrt_h"] == 0.0123456 and gyro["bias_instability_deg_per_h"] == 0.0
 
@@ -70,7 +69,7 @@ def test_namespaced_sections_are_edited_in_place(tmp_path: Path, section: str) -
         "            bias_instability_deg_per_h: 0.0  # from ./nfs allan",
     ]
     assert after.count("arw_deg_per_sqrt_h") == 1
-    seen = load_params_file(params, "orchestrator")
+    seen = orchestrator_values(params)
     assert seen["gyro.arw_deg_per_sqrt_h"] == 0.0123456 and seen["latitude_deg"] == 47.5
     assert load_orchestrator_config(params).latitude_deg == 47.5  # what replay and the node get
 
@@ -96,7 +95,7 @@ def test_wildcard_and_node_sections(tmp_path: Path) -> None:
     assert node["arw_deg_per_sqrt_h"] == 0.0123456
     assert shared["gyro.bias_instability_deg_per_h"] == 0.0  # only '/**' sets it
     assert node["rate_random_walk_deg_per_h_per_sqrt_h"] == 0.01  # new: in the node section
-    seen = load_params_file(params, "orchestrator")
+    seen = orchestrator_values(params)
     assert seen["gyro.arw_deg_per_sqrt_h"] == 0.0123456
     assert seen["gyro.bias_instability_deg_per_h"] == 0.0
 
@@ -123,7 +122,7 @@ def test_wildcard_only_and_new_file(tmp_path: Path) -> None:
     update_parameters(other, "gyro", VALUES)
     text = other.read_text()
     assert text.startswith("# drivers only\ngyro_driver:")
-    assert load_params_file(other, "orchestrator")["gyro.arw_deg_per_sqrt_h"] == 0.0123456
+    assert orchestrator_values(other)["gyro.arw_deg_per_sqrt_h"] == 0.0123456
     fresh = tmp_path / "fresh.yaml"
     update_parameters(fresh, "gyro", VALUES)
     assert yaml.safe_load(fresh.read_text()) == {

@@ -21,8 +21,9 @@ from nfs_ros.bag.synthetic import (
     write_synthetic_bag,
 )
 from nfs_ros.cli.main import main
-from nfs_ros.core.config import OrchestratorConfig, load_orchestrator_params
+from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.errors import BagError, EstimationError
+from nfs_ros.params.files import load_orchestrator_config
 from nfs_ros.sim.physics import BaseTilt
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -130,12 +131,12 @@ def test_params_yaml_nested_or_dotted_drive_the_segmentation(tmp_path: Path) -> 
     )
     dotted = tmp_path / "dotted.yaml"
     dotted.write_text(
-        "orchestrator:\n  ros__parameters:\n    settle_time: 2.0\n"
+        "/**/orchestrator:\n  ros__parameters:\n    settle_time: 2.0\n"
         "    boresight_offset_deg: 90.0\n    gyro.arw_deg_per_sqrt_h: 0.5\n"
     )
-    base = replay(bag, params=load_orchestrator_params(None))
-    a = replay(bag, params=load_orchestrator_params(nested))
-    b = replay(bag, params=load_orchestrator_params(dotted))
+    base = replay(bag, params=OrchestratorConfig.from_mapping({}))
+    a = replay(bag, params=load_orchestrator_config(nested))
+    b = replay(bag, params=load_orchestrator_config(dotted))
     assert a.azimuth == b.azimuth
     assert a.fix.variance == b.fix.variance > base.fix.variance  # the ARW floor counts
     assert abs(math.remainder(a.azimuth - base.azimuth - math.pi / 2, math.tau)) < 0.05

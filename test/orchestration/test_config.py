@@ -8,26 +8,22 @@ from pathlib import Path
 
 import pytest
 
-from nfs_ros.core.config import (
-    ORCHESTRATOR_PARAMS,
-    OrchestratorConfig,
-    load_orchestrator_params,
-    load_params_file,
-)
+from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig
 from nfs_ros.errors import ConfigError
+from nfs_ros.params.files import load_orchestrator_config, orchestrator_values
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_shipped_yaml_lists_every_parameter_with_its_default() -> None:
-    values = load_params_file(ROOT / "config" / "orchestrator.yaml", "orchestrator")
+    values = orchestrator_values(ROOT / "config" / "orchestrator.yaml")
     assert set(values) == {spec.name for spec in ORCHESTRATOR_PARAMS}
     for spec in ORCHESTRATOR_PARAMS:
         if isinstance(spec.default, float) and math.isnan(spec.default):
             assert math.isnan(values[spec.name])
         else:
             assert values[spec.name] == spec.default, spec.name
-    loaded = load_orchestrator_params(ROOT / "config" / "orchestrator.yaml")
+    loaded = load_orchestrator_config(ROOT / "config" / "orchestrator.yaml")
     default = OrchestratorConfig.from_mapping({})
     assert math.isnan(loaded.latitude_deg) and loaded.latitude is None  # NaN: "not set"
     assert replace(loaded, latitude_deg=0.0) == replace(default, latitude_deg=0.0)
@@ -40,7 +36,7 @@ def test_nested_and_namespaced_keys(tmp_path: Path) -> None:
         "/nfs/orchestrator:\n  ros__parameters:\n    gyro:\n      arw_deg_per_sqrt_h: 0.002\n"
         "    latitude_deg: 45.5\n"
     )
-    config = load_orchestrator_params(path)
+    config = load_orchestrator_config(path)
     assert config.settle_time == 5.0
     assert config.arw_deg_per_sqrt_h == 0.002
     assert config.latitude == pytest.approx(math.radians(45.5))
@@ -65,4 +61,4 @@ def test_bad_values_are_refused(values: dict[str, object], message: str) -> None
 
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot read"):
-        load_orchestrator_params(tmp_path / "nope.yaml")
+        load_orchestrator_config(tmp_path / "nope.yaml")
