@@ -22,7 +22,7 @@ NODE_NAME = "orchestrator"
 @dataclass(frozen=True)
 class ParamSpec:
     """One ROS parameter: name (dotted), default, inclusive range (None: open), description;
-    the type is the default's; ``choices`` the values a string may take (empty: any)."""
+    the type is the default's; ``choices`` the values it may take (empty: any in the range)."""
 
     name: str
     default: float | int | bool | str
@@ -30,7 +30,7 @@ class ParamSpec:
     low: float | None = None
     high: float | None = None
     read_only: bool = False
-    choices: tuple[str, ...] = ()
+    choices: tuple[str, ...] | tuple[int, ...] = ()
 
 
 NAN = math.nan

@@ -27,6 +27,7 @@ from nfs_ros.core.units import deg_per_sqrt_h_to_rad_per_sqrt_s
 from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import RateMessage
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
+from nfs_ros.params.specs import GYRO_DRIVER_PARAMS
 from nfs_ros.protocols import kvh
 from nfs_ros.protocols.sample_clock import (
     NO_STAMP,
@@ -66,43 +67,7 @@ class GyroDriver(SerialDriverNode):
     ) -> None:
         """Declare the parameters (nothing is opened until configure)."""
         super().__init__(
-            node_name,
-            default_baud=921600,
-            default_protocol="kvh_dsp1760",
-            default_frame_id="nfs_gyro",
-            # 5 frames per read at 1 kHz: about half the CPU of one read per frame
-            default_batch_interval=0.005,
-            parameter_overrides=parameter_overrides,
-            **kwargs,
-        )
-        self.declare(
-            "data_rate_hz",
-            1000,
-            "frames per second (=dr)",
-            int_range=(1, 1000),
-            choices=kvh.DATA_RATES_HZ,
-        )
-        self.declare(
-            "rotation_format",
-            "RATE",
-            "gyro field holds RATE or incremental angle DELTA",
-            choices=("RATE", "DELTA"),
-        )
-        self.declare("rotation_units", "RAD", "gyro field unit", choices=("RAD", "DEG"))
-        self.declare("axis", 2, "gyro field of the sensitive axis (DSP-1760: 2)", int_range=(0, 2))
-        self.declare(
-            "scale_factor", 1.0, "nominal scale factor applied to the rate", float_range=(0.5, 2.0)
-        )
-        self.declare(
-            "configure_device",
-            True,
-            "send the =config/=dr/=rotfmt/=rotunits commands on configure",
-        )
-        self.declare(
-            "arw_deg_per_sqrt_h",
-            0.012,
-            "angle random walk, °/√h: gives the per-sample variance",
-            float_range=(0.0, 100.0),
+            node_name, GYRO_DRIVER_PARAMS, parameter_overrides=parameter_overrides, **kwargs
         )
         self.config: GyroDriverConfig | None = None
         self._decoder = kvh.KvhDecoder()

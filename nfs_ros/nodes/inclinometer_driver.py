@@ -22,6 +22,7 @@ from sensor_msgs.msg import Imu
 from nfs_ros.errors import ConfigError, ProtocolError
 from nfs_ros.nodes.convert import imu_from_tilt
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
+from nfs_ros.params.specs import INCLINOMETER_DRIVER_PARAMS
 from nfs_ros.protocols import jewell
 from nfs_ros.protocols.sample_clock import (
     NO_STAMP,
@@ -63,21 +64,9 @@ class InclinometerDriver(SerialDriverNode):
         """Declare the parameters (nothing is opened until configure)."""
         super().__init__(
             node_name,
-            default_baud=115200,
-            default_protocol="jewell_dmh",
-            default_frame_id="nfs_platform",
+            INCLINOMETER_DRIVER_PARAMS,
             parameter_overrides=parameter_overrides,
             **kwargs,
-        )
-        self.declare("address", 1, "device address on the RS-422 bus", int_range=(0, 254))
-        self.declare(
-            "output_code",
-            1,
-            "automatic output code of command 0x0C: 1=5 Hz (2..6 = 10/20/25/50/100 Hz)",
-            int_range=(1, 6),
-        )
-        self.declare(
-            "noise_deg", 0.002, "1σ noise of one reading, degrees", float_range=(0.0, 10.0)
         )
         self.config: InclinometerDriverConfig | None = None
         self._decoder = jewell.JewellDecoder()

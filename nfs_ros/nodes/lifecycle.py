@@ -5,19 +5,46 @@ up (the Jazzy style of a component's executable)."""
 from __future__ import annotations
 
 import gc
+import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
+from nfs_ros.core.config import ParamSpec
 from nfs_ros.params.files import node_main_argv
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """What `ros2 param describe` shows: description, read-only, range, accepted values."""
+    desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.choices:
+        desc.additional_constraints = "one of: " + ", ".join(map(str, spec.choices))
+    default = spec.default
+    if isinstance(default, bool) or spec.low is None or spec.high is None:
+        return desc
+    if isinstance(default, int):
+        desc.integer_range = [
+            IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)
+        ]
+    elif isinstance(default, float) and not math.isnan(default):  # NaN default = "not set"
+        desc.floating_point_range = [
+            FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)
+        ]
+    return desc
 
 
 class ManagedNode(LifecycleNode):
     """A lifecycle node whose shutdown and error transitions both end in ``_teardown()``."""
+
+    def declare_specs(self, specs: Iterable[ParamSpec]) -> None:
+        """Declare a table of parameters (params/specs.py) with their descriptors."""
+        for spec in specs:
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
 
     def _teardown(self) -> None:
         """Release what configure made (ports, endpoints, open files); safe to call twice."""

@@ -19,9 +19,6 @@ from nfs_interfaces.action import FindNorth as FindNorthAction
 from nfs_interfaces.msg import NorthFix
 from nfs_interfaces.srv import FindNorth
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -31,7 +28,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
-from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig, ParamSpec
+from nfs_ros.core.config import ORCHESTRATOR_PARAMS, OrchestratorConfig
 from nfs_ros.errors import ConfigError, FixAbortedError
 from nfs_ros.nodes.lifecycle import ManagedNode, run_managed_node
 from nfs_ros.orchestration.diagnostics import north_finder_status
@@ -45,24 +42,10 @@ from nfs_ros.orchestration.sequence import FixSequence, never
 from nfs_ros.orchestration.streams import StreamInputs
 from nfs_ros.orchestration.turntable import RotateClient, Ticker
 from nfs_ros.orchestration.vehicle import VehicleFix
+from nfs_ros.params.specs import BUILTIN_PARAMS, NODE_PARAMS
 
 DIAGNOSTICS_PERIOD = 1.0  # s
 BUSY = "busy: a fix is already in progress"
-
-
-def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
-    if isinstance(spec.default, bool) or spec.low is None or spec.high is None:
-        return descriptor
-    if isinstance(spec.default, int):
-        descriptor.integer_range = [
-            IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)
-        ]
-    elif isinstance(spec.default, float) and spec.name != "latitude_deg":  # NaN = unset
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=spec.low, to_value=spec.high, step=0.0)
-        ]
-    return descriptor
 
 
 @dataclass
@@ -89,16 +72,7 @@ class Orchestrator(ManagedNode):
 
     def __init__(self, node_name: str = "orchestrator", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        for spec in ORCHESTRATOR_PARAMS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
-        self.declare_parameter(
-            "autostart",
-            True,
-            ParameterDescriptor(
-                description="configure and activate at start-up (no lifecycle manager)",
-                read_only=True,
-            ),
-        )
+        self.declare_specs(NODE_PARAMS["orchestrator"][: -len(BUILTIN_PARAMS)])
         self.config = self._read_config()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._busy = False

@@ -14,9 +14,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.exceptions import InvalidHandle
@@ -25,6 +22,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
+from nfs_ros.core.config import ParamSpec
 from nfs_ros.errors import ConfigError, NfsError, TransportError
 from nfs_ros.nodes.diagnostics import ERROR, OK, DeviceDiagnostics
 from nfs_ros.nodes.lifecycle import ManagedNode, run_managed_node
@@ -46,53 +44,15 @@ class SerialDriverNode(ManagedNode):
     def __init__(
         self,
         node_name: str,
+        specs: Sequence[ParamSpec],
         *,
-        default_baud: int,
-        default_protocol: str,
-        default_frame_id: str,
-        default_batch_interval: float = 0.0,
         parameter_overrides: Sequence[Parameter] | None = None,
         **kwargs: Any,
     ) -> None:
-        """Declare the common parameters (port, baud, protocol, frame_id are read-only)."""
+        """Declare the driver's table of parameters (nfs_ros/params/specs.py)."""
         super().__init__(node_name, parameter_overrides=list(parameter_overrides or []), **kwargs)
-        self._choices: dict[str, tuple[str | int, ...]] = {}
-        self.declare(
-            "port", "", "serial device path or pyserial URL (socket://, loop://)", read_only=True
-        )
-        self.declare(
-            "baud", default_baud, "line rate, baud", read_only=True, int_range=(50, 4_000_000)
-        )
-        self.declare("protocol", default_protocol, "device protocol", read_only=True)
-        self.declare(
-            "frame_id", default_frame_id, "frame_id of the published messages", read_only=True
-        )
-        self.declare(
-            "autostart",
-            True,
-            "configure and activate at start-up (no lifecycle manager)",
-            read_only=True,
-        )
-        self.declare(
-            "reconnect_max",
-            2.0,
-            "s, longest wait between reopen attempts",
-            float_range=(0.01, 60.0),
-        )
-        self.declare(
-            "port_wait_timeout",
-            30.0,
-            "s that configure waits for a missing port (udev at boot), retrying with backoff "
-            "up to reconnect_max; 0: fail at once",
-            float_range=(0.0, 600.0),
-        )
-        self.declare("read_timeout", 0.05, "s, longest blocking read", float_range=(0.001, 5.0))
-        self.declare(
-            "batch_interval",
-            default_batch_interval,
-            "s, least time between reads: fewer, larger chunks (less CPU, that much latency)",
-            float_range=(0.0, 0.05),
-        )
+        self.declare_specs(specs)
+        self._choices = {spec.name: tuple(spec.choices) for spec in specs if spec.choices}
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.transport: SerialTransport | None = None
         self.diagnostics: DeviceDiagnostics | None = None
@@ -102,40 +62,9 @@ class SerialDriverNode(ManagedNode):
 
     # ---- parameters ----
 
-    def declare(
-        self,
-        name: str,
-        default: Any,
-        description: str,
-        *,
-        read_only: bool = False,
-        float_range: tuple[float, float] | None = None,
-        int_range: tuple[int, int] | None = None,
-        choices: Sequence[str | int] = (),
-    ) -> None:
-        """Declare one parameter with its description and range (or its allowed values).
-
-        Every driver parameter is read on configure: a change is refused while the node is
-        configured, and a value outside ``choices`` is refused when it is set.
-        """
-        desc = ParameterDescriptor(description=description, read_only=read_only)
-        if choices:
-            desc.additional_constraints = "one of: " + ", ".join(map(str, choices))
-            self._choices[name] = tuple(choices)
-        if float_range is not None:
-            desc.floating_point_range = [
-                FloatingPointRange(
-                    from_value=float(float_range[0]), to_value=float(float_range[1])
-                )
-            ]
-        if int_range is not None:
-            desc.integer_range = [
-                IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)
-            ]
-        self.declare_parameter(name, default, desc)
-
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """`ros2 param set`: refused while configured (read on configure), or outside choices.
+        """`ros2 param set`: refused while configured (every driver parameter is read on
+        configure), or outside the parameter's choices.
 
         Values given at start-up (overrides, parameter files) are being declared here; they are
         checked by configure, which fails with the reason.

@@ -35,6 +35,7 @@ from nfs_ros.errors import ConfigError, DeviceError, ProtocolError, TransportErr
 from nfs_ros.nodes.convert import joint_state
 from nfs_ros.nodes.diagnostics import ERROR, OK, WARN
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
+from nfs_ros.params.specs import TURNTABLE_PARAMS
 from nfs_ros.protocols import zaber
 from nfs_ros.transport.serial_port import SerialTransport
 
@@ -99,47 +100,8 @@ class Turntable(SerialDriverNode):
     ) -> None:
         """Declare the parameters (nothing is opened until configure)."""
         super().__init__(
-            node_name,
-            default_baud=115200,
-            default_protocol="zaber_ascii",
-            default_frame_id="nfs_turntable_base",
-            parameter_overrides=parameter_overrides,
-            **kwargs,
+            node_name, TURNTABLE_PARAMS, parameter_overrides=parameter_overrides, **kwargs
         )
-        d = self.declare
-        d("joint_name", "nfs_turntable_joint", "name of the joint in joint_states", read_only=True)
-        d("device_address", 1, "Zaber device address", int_range=(1, 99))
-        d("axis", 1, "Zaber axis number", int_range=(1, 9))
-        d("counts_per_revolution", 1_536_000, "microsteps per turn", int_range=(1, 10**9))
-        d(
-            "direction",
-            1,
-            "+1: positive counts turn counter-clockwise, -1: clockwise",
-            int_range=(-1, 1),
-        )
-        d("min_angle_deg", -360.0, "lowest target accepted, degrees", float_range=(-3600, 3600))
-        d("max_angle_deg", 360.0, "highest target accepted, degrees", float_range=(-3600, 3600))
-        d(
-            "default_timeout",
-            30.0,
-            "s, move timeout when the request gives 0",
-            float_range=(0.1, 3600),
-        )
-        d(
-            "stall_timeout",
-            1.0,
-            "s busy without the angle changing that is a stall",
-            float_range=(0.05, 60),
-        )
-        d("position_tolerance_deg", 0.01, "arrival tolerance, degrees", float_range=(0, 10))
-        d(
-            "poll_rate_hz",
-            20.0,
-            "position polls (and joint_states) per second",
-            float_range=(10, 200),
-        )
-        d("reply_timeout", 0.5, "s to wait for the controller's reply", float_range=(0.01, 10))
-        d("use_checksum", True, "append and require Zaber checksums")
         self.config: TurntableConfig | None = None
         self._decoder = zaber.ReplyDecoder()
         self._io_lock = threading.Lock()  # one request at a time

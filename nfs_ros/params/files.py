@@ -189,8 +189,10 @@ def _expected(spec: ParamSpec) -> str:
     if kind is bool:
         return "true or false"
     if kind is str:
-        return f"one of {', '.join(spec.choices)}" if spec.choices else "a string"
+        return f"one of {', '.join(map(str, spec.choices))}" if spec.choices else "a string"
     name = "an integer" if kind is int else "a number"
+    if spec.choices:
+        return f"{name}, one of {', '.join(map(str, spec.choices))}"
     if spec.low is not None and spec.high is not None:
         return f"{name} in [{spec.low:g}, {spec.high:g}]"
     return name
@@ -225,6 +227,8 @@ def check_value(spec: ParamSpec, value: Any) -> tuple[Any, str | None]:
         spec.high is not None and number > spec.high
     ):
         return number, "out of range"
+    if spec.choices and number not in spec.choices:
+        return number, "not an accepted value"
     return number, None
 
 
