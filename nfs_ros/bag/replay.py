@@ -227,28 +227,22 @@ def find_dwells(
     _finite("stamp", joint_topic, joints.stamp)
     _finite("position", joint_topic, joints.position)
     segmenter = DwellSegmenter.for_config(params)
-    # Joint states with the tilt samples they cover, then the gyro in bulk: segments stay open
-    # for samples until the gyro stream passes them (the segmenter's rule), so nothing is lost.
-    # Each stream in the bag's (receive) order, as live: the segmenter's stamp check drops and
-    # counts what is stamped out of order (nfs_ros/core/stamps.py).
-    tilt_t: list[float] = []
-    roll_l: list[float] = []
-    pitch_l: list[float] = []
+    # Every stream in the bag's (receive) order, as live: the segmenter's stamp check drops and
+    # counts what is stamped out of order (nfs_ros/core/stamps.py). Joint states first, then the
+    # samples in bulk: segments stay open for samples until the streams pass them (the
+    # segmenter's rule), and the dwells do not depend on how the samples are chunked.
+    segmenter.feed_joints(joints.stamp, joints.position)
+    last_joint = segmenter.latest_joint_stamp
     if tilt_topic is not None and contents.imu[tilt_topic].stamp.size:
         topics["tilt"] = tilt_topic
         tilt = contents.imu[tilt_topic]
         assert tilt.orientation is not None
         _finite("orientation", tilt_topic, tilt.orientation)
         roll, pitch = _roll_pitch(tilt.orientation)
-        tilt_t, roll_l, pitch_l = tilt.stamp.tolist(), roll.tolist(), pitch.tolist()
-    joint_stamps, angles = joints.stamp.tolist(), joints.position.tolist()
-    k = 0
-    for t, angle in zip(joint_stamps, angles, strict=True):
-        segmenter.feed_joint(t, angle)
-        while k < len(tilt_t) and tilt_t[k] <= t:  # covered now: routed at once
-            segmenter.feed_tilt(tilt_t[k], roll_l[k], pitch_l[k])
-            k += 1
-    last_joint = segmenter.latest_joint_stamp
+        # up to the first sample stamped after the last joint state: the rest is never covered
+        beyond = np.flatnonzero(tilt.stamp > (last_joint if last_joint is not None else -math.inf))
+        fed = int(beyond[0]) if beyond.size else tilt.stamp.size
+        segmenter.feed_tilts(tilt.stamp[:fed], roll[:fed], pitch[:fed])
     covered = gyro.stamp <= (last_joint if last_joint is not None else -math.inf)
     segmenter.feed_rates(gyro.stamp[covered], gyro.angular_velocity_x[covered])  # later: dropped
     segmenter.close()

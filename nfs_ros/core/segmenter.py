@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -55,6 +55,11 @@ class SettleTest:
     below SETTLE_F_LIMIT times the white-noise value, and the dwell counts from that window's
     start (its samples were tested stationary). A platform that never passes is taken as settled
     at the upper bound t_s + settle_time, as before.
+
+    A window is tested when a sample of the block after it arrives (so a gap in the gyro stream
+    breaks the windows across it). Vectorised over the blocks and windows of each offer; a block
+    is summed once it is complete and every window with element-wise arithmetic, so the verdict
+    does not depend on how the samples were chunked.
     """
 
     def __init__(self, t_start: float, bound: float) -> None:
@@ -62,131 +67,239 @@ class SettleTest:
         self.t_start = t_start
         self.bound = bound
         self.settled_at: float | None = None if bound > t_start else bound
-        self._blocks: list[tuple[int, float, float]] = []  # (n, sum, sum of squares)
-        self._block = -1
+        # the latest complete blocks (index, samples, Σr, Σr²), SETTLE_BLOCKS - 1 at most
+        self._index = np.empty(0, dtype=np.int64)
+        self._n = np.empty(0, dtype=np.int64)
+        self._s1 = np.empty(0)
+        self._s2 = np.empty(0)
+        self._open_block = 0  # index of the block still filling, and its samples
+        self._open_rates = np.empty(0)
 
     def offer(self, t: np.ndarray, rate: np.ndarray) -> None:
         """Samples of the segment, in stamp order, while not settled."""
         if self.settled_at is not None or t.size == 0:
             return
-        beyond = t >= self.bound
-        if beyond.any():
-            t, rate = t[~beyond], rate[~beyond]
-        index = np.floor((t - self.t_start) / SETTLE_BLOCK_S).astype(np.int64)
-        for b in np.unique(index):
-            r = rate[index == b]
-            self._close_blocks_before(int(b))
-            if self.settled_at is not None:
-                return
-            n, s1, s2 = self._blocks[-1] if self._blocks and self._block == b else (0, 0.0, 0.0)
-            entry = (n + r.size, s1 + float(r.sum()), s2 + float(np.dot(r, r)))
-            if self._blocks and self._block == b:
-                self._blocks[-1] = entry
-            else:
-                self._blocks.append(entry)
-                self._block = int(b)
-        if beyond.any():
+        before = int(np.searchsorted(t, self.bound, side="left"))
+        if before:
+            self._add_blocks(t[:before], rate[:before])
+        if before < t.size and self.settled_at is None:
             self.settled_at = self.bound
 
-    def _close_blocks_before(self, b: int) -> None:
-        """A sample of block ``b`` arrived: the blocks before it are complete; test them."""
-        if not self._blocks or self._block >= b:
+    def _add_blocks(self, t: np.ndarray, rate: np.ndarray) -> None:
+        index = np.floor((t - self.t_start) / SETTLE_BLOCK_S).astype(np.int64)
+        if self._open_rates.size:
+            index = np.concatenate((np.full(self._open_rates.size, self._open_block), index))
+            rate = np.concatenate((self._open_rates, rate))
+        starts = np.concatenate(([0], np.flatnonzero(np.diff(index)) + 1))
+        blocks = index[starts]
+        self._open_block, self._open_rates = int(blocks[-1]), rate[starts[-1] :]
+        if blocks.size == 1:
             return
-        window = self._blocks[-SETTLE_BLOCKS:]
-        if self._block + 1 != b or len(window) < SETTLE_BLOCKS:
-            if self._block + 1 != b:  # a gap in the gyro stream: start the window afresh
-                self._blocks = []
-            return
-        n = np.array([w[0] for w in window], dtype=float)
-        if n.min() < SETTLE_MIN_BLOCK_SAMPLES:
-            return
-        means = np.array([w[1] for w in window]) / n
-        within = (np.array([w[2] for w in window]) - n * means**2).sum() / (n - 1).sum()
-        if within <= 0.0:
-            return
-        spread = float(np.var(means, ddof=1)) * float(np.mean(n))
-        if spread < SETTLE_F_LIMIT * within:
-            first = self._block - SETTLE_BLOCKS + 1
+        done = rate[: starts[-1]]
+        kept = self._index.size
+        index_all = np.concatenate((self._index, blocks[:-1]))
+        n = np.concatenate((self._n, np.diff(starts)))
+        s1 = np.concatenate((self._s1, np.add.reduceat(done, starts[:-1])))
+        s2 = np.concatenate((self._s2, np.add.reduceat(done * done, starts[:-1])))
+        first = self._first_passing(index_all, n, s1, s2, blocks[1:], kept)
+        if first is not None:
             self.settled_at = self.t_start + first * SETTLE_BLOCK_S
+            return
+        last = SETTLE_BLOCKS - 1
+        self._index, self._n = index_all[-last:], n[-last:]
+        self._s1, self._s2 = s1[-last:], s2[-last:]
+
+    @staticmethod
+    def _first_passing(
+        index: np.ndarray,
+        n: np.ndarray,
+        s1: np.ndarray,
+        s2: np.ndarray,
+        following: np.ndarray,
+        kept: int,
+    ) -> int | None:
+        """First block of the first passing window among those ending at a new complete block
+        (position ``kept`` on) whose following block (``following``) came next, or None."""
+        w = SETTLE_BLOCKS
+        end = np.arange(max(kept, w - 1), index.size)
+        if end.size == 0:
+            return None
+        contiguous = index[end] - index[end - (w - 1)] == w - 1
+        end = end[contiguous & (following[end - kept] == index[end] + 1)]
+        if end.size == 0:
+            return None
+        cols = [end - (w - 1) + j for j in range(w)]
+        # element-wise folds (no reductions): each window's verdict is independent of the others
+        fewest = n[cols[0]]
+        means = [s1[c] / n[c] for c in cols]
+        count = within = mean_sum = 0.0
+        for c, m in zip(cols, means, strict=True):
+            fewest = np.minimum(fewest, n[c])
+            within = within + (s2[c] - n[c] * (m * m))
+            count = count + (n[c] - 1.0)
+            mean_sum = mean_sum + m
+        with np.errstate(invalid="ignore", divide="ignore"):  # blocks of 1: no test anyway
+            within = within / count
+        centre = mean_sum / w
+        scatter = 0.0
+        samples = 0.0
+        for c, m in zip(cols, means, strict=True):
+            scatter = scatter + (m - centre) * (m - centre)
+            samples = samples + n[c]
+        spread = scatter / (w - 1) * (samples / w)
+        quiet = spread < SETTLE_F_LIMIT * within
+        passed = np.flatnonzero((fewest >= SETTLE_MIN_BLOCK_SAMPLES) & (within > 0.0) & quiet)
+        if passed.size == 0:
+            return None
+        return int(index[end[passed[0]]]) - (w - 1)
 
 
-@dataclass
 class _Segment:
-    t_start: float
-    t_end: float  # stamp of the latest joint state in the segment
-    angle: float
-    settle_time: float = 0.0  # upper bound of the settling, s
-    closed: bool = False
-    first_sample: float = math.nan  # stamps of the first and last gyro sample counted
-    last_sample: float = math.nan
-    accumulator: DwellAccumulator = field(init=False)
-    settle: SettleTest = field(init=False)
-    # samples (gyro t, rate; tilt t, roll, pitch) held until the settle test decides
-    _held: list[tuple[np.ndarray, np.ndarray]] = field(init=False, default_factory=list)
-    _held_tilt: list[tuple[float, float, float]] = field(init=False, default_factory=list)
+    """A stationary segment: its stamps, settle test and accumulator, made when first needed.
 
-    def __post_init__(self) -> None:
-        self.accumulator = DwellAccumulator(self.angle)
-        self.settle = SettleTest(self.t_start, self.t_start + self.settle_time)
+    The joint states of a move start a segment each, most with one gyro sample or none: those
+    only keep their samples (``_raw``) and never build a test or an accumulator.
+    """
+
+    __slots__ = (
+        "_accumulator", "_bound", "_held", "_held_tilt", "_raw", "_settle", "_started",
+        "angle", "closed", "offered", "settled_at", "t_end", "t_start",
+    )  # fmt: skip
+
+    def __init__(self, t: float, angle: float, settle_time: float, from_data: bool) -> None:
+        self.t_start = t
+        self.t_end = t  # stamp of the latest joint state in the segment
+        self.angle = angle
+        self.closed = False
+        self._bound = t + settle_time  # settled at the latest
+        # where the counted samples start; None while the data decide (settle_from_data)
+        self.settled_at: float | None = None if from_data and self._bound > t else self._bound
+        self._settle: SettleTest | None = None
+        self._accumulator: DwellAccumulator | None = None
+        self._raw: list[tuple[np.ndarray, np.ndarray]] = []  # a first lone sample
+        self.offered = 0  # gyro samples offered
+        self._started = False
+        # gyro (t, rate) and tilt (t, roll, pitch) samples held until the settle test decides
+        self._held: list[tuple[np.ndarray, np.ndarray]] = []
+        self._held_tilt: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     @property
-    def settled_at(self) -> float | None:
-        return self.settle.settled_at
+    def accumulator(self) -> DwellAccumulator:
+        if self._accumulator is None:
+            self._accumulator = DwellAccumulator(self.angle)
+        return self._accumulator
+
+    @property
+    def count(self) -> int:
+        """Gyro samples counted in the dwell."""
+        return self._accumulator.count if self._accumulator is not None else 0
 
     def offer_rates(self, t: np.ndarray, rate: np.ndarray) -> None:
         """Samples stamped in the segment, in order: counted once the platform has settled."""
-        if self.settle.settled_at is None:
-            self.settle.offer(t, rate)
-            if self.settle.settled_at is None:
+        self.offered += t.size
+        if not self._started:
+            self._raw.append((t, rate))
+            if self.offered >= 2:
+                self.flush()
+            return
+        self._process(t, rate)
+
+    def flush(self) -> None:
+        """Process the samples kept raw (any number: the result does not depend on it)."""
+        if self._started:
+            return
+        self._started = True
+        raw, self._raw = self._raw, []
+        if raw:
+            self._process(*_joined(raw))
+
+    def _process(self, t: np.ndarray, rate: np.ndarray) -> None:
+        if self.settled_at is None:
+            if self._settle is None:
+                self._settle = SettleTest(self.t_start, self._bound)
+            self._settle.offer(t, rate)
+            if self._settle.settled_at is None:
                 self._held.append((t, rate))
                 return
-            self._release()
-        at = self.settle.settled_at
-        assert at is not None
-        if t.size and t[0] < at:
-            keep = t >= at
-            t, rate = t[keep], rate[keep]
-        if t.size:
-            self.add_many(t, rate)
+            self._decide(self._settle.settled_at)
+        self._count(t, rate)
 
-    def offer_tilt(self, t: float, roll: float, pitch: float) -> None:
-        """A tilt sample stamped in the segment: counted from where the gyro says settled."""
-        at = self.settle.settled_at
+    def _count(self, t: np.ndarray, rate: np.ndarray) -> None:
+        at = self.settled_at
+        assert at is not None
+        first = int(np.searchsorted(t, at, side="left"))
+        if first < t.size:
+            self.accumulator.add_many(t[first:], rate[first:])
+
+    def offer_tilt(self, t: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> None:
+        """Tilt samples stamped in the segment: counted from where the gyro says settled."""
+        at = self.settled_at
         if at is None:
             self._held_tilt.append((t, roll, pitch))
-        elif t >= at:
-            self.accumulator.add_tilt(roll, pitch)
+            return
+        first = int(np.searchsorted(t, at, side="left"))
+        if first < t.size:
+            self.accumulator.add_tilt_many(roll[first:], pitch[first:])
 
-    def _release(self) -> None:
-        """The settle test passed: count what was held from the settling point on."""
+    def _decide(self, at: float) -> None:
+        """The platform settled at ``at``: count what was held from there on."""
+        self.settled_at = at
         held, self._held = self._held, []
         held_tilt, self._held_tilt = self._held_tilt, []
-        for t, rate in held:
-            self.offer_rates(t, rate)
+        if held:
+            self._count(*_joined(held))
         for sample in held_tilt:
             self.offer_tilt(*sample)
 
     def settle_now(self) -> None:
         """No more samples (the segment ends): settled at the bound if not yet decided."""
-        if self.settle.settled_at is None:
-            self.settle.settled_at = self.settle.bound
-            self._release()
+        self.flush()
+        if self.settled_at is None:
+            self._decide(self._bound)
 
-    def add(self, t: float, rate: float) -> None:
-        if self.accumulator.count == 0:
-            self.first_sample = t
-        self.last_sample = t
-        self.accumulator.add(t, rate)
 
-    def add_many(self, t: np.ndarray, rate: np.ndarray) -> None:
-        if self.accumulator.count == 0:
-            self.first_sample = float(t[0])
-        self.last_sample = float(t[-1])
-        self.accumulator.add_many(t, rate)
+def _joined(chunks: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    if len(chunks) == 1:
+        return chunks[0]
+    return np.concatenate([c[0] for c in chunks]), np.concatenate([c[1] for c in chunks])
+
+
+class _Queue:
+    """Samples stamped after the latest joint state, in stamp order, waiting for one to cover
+    them: chunks of arrays (stamps, then one array per value)."""
+
+    def __init__(self) -> None:
+        self._chunks: list[tuple[np.ndarray, ...]] = []
+        self.count = 0
+
+    def push(self, *columns: np.ndarray) -> None:
+        if columns[0].size:
+            self._chunks.append(columns)
+            self.count += int(columns[0].size)
+
+    def take_until(self, stamp: float) -> tuple[np.ndarray, ...] | None:
+        """The samples stamped up to ``stamp`` (None when there are none); the rest stay."""
+        if not self._chunks or self._chunks[0][0][0] > stamp:
+            return None
+        chunks = self._chunks
+        columns = chunks[0] if len(chunks) == 1 else tuple(
+            np.concatenate([c[k] for c in chunks]) for k in range(len(chunks[0]))
+        )  # fmt: skip
+        covered = int(np.searchsorted(columns[0], stamp, side="right"))
+        rest = tuple(c[covered:] for c in columns)
+        self._chunks, self.count = ([rest], int(rest[0].size)) if rest[0].size else ([], 0)
+        return tuple(c[:covered] for c in columns)
+
+    def clear(self) -> None:
+        self._chunks, self.count = [], 0
 
 
 class DwellSegmenter:
-    """Streaming dwell segmentation of joint states, gyro rates and tilt samples."""
+    """Streaming dwell segmentation of joint states, gyro rates and tilt samples.
+
+    Samples go in as arrays of any length (the orchestrator's batches, a whole bag) and are
+    routed in bulk; the dwells are the same to the last bit whatever the chunking.
+    """
 
     def __init__(
         self,
@@ -225,8 +338,8 @@ class DwellSegmenter:
         self.max_pending = int(max_pending)
         self._arw_floor = float(arw_floor)
         self._segments: deque[_Segment] = deque()  # not yet turned into dwells
-        self._pending_rates: deque[tuple[float, float]] = deque()
-        self._pending_tilt: deque[tuple[float, float, float]] = deque()
+        self._pending_rates = _Queue()
+        self._pending_tilt = _Queue()
         self._latest_joint: float | None = None
         self._latest_rate = -math.inf
         self._latest_tilt: float | None = None  # None: no tilt stream seen
@@ -252,39 +365,44 @@ class DwellSegmenter:
 
     def feed_joint(self, t: float, angle: float) -> None:
         """A turntable joint state (stamp s, angle rad), in stamp order."""
+        self.feed_joints((t,), (angle,))
+
+    def feed_joints(self, t: ArrayLike, angle: ArrayLike) -> None:
+        """Turntable joint states (stamps s, angles rad) in arrival order."""
         if self._closed:
             raise SegmentationError("joint state fed after close()")
-        if not (math.isfinite(t) and math.isfinite(angle)):
-            raise SegmentationError(f"non-finite joint state t={t!r} angle={angle!r}")
-        if not self.stamps.joint.keep_one(t):
+        ts = np.asarray(t, dtype=float).ravel()
+        angles = np.asarray(angle, dtype=float).ravel()
+        if ts.shape != angles.shape:
+            raise ValueError("t and angle must have the same length")
+        bad = np.flatnonzero(~(np.isfinite(ts) & np.isfinite(angles)))
+        if bad.size:
+            i = int(bad[0])
+            raise SegmentationError(f"non-finite joint state t={ts[i]!r} angle={angles[i]!r}")
+        keep = self.stamps.joint.keep(ts)
+        if not keep.any():
             return
-        current = self._segments[-1] if self._segments else None
-        if current is not None and not current.closed:
-            if abs(angle - current.angle) <= self.tolerance:
-                current.t_end = t
-            else:
+        segments, tolerance = self._segments, self.tolerance
+        current = segments[-1] if segments and not segments[-1].closed else None
+        for ti, ai in zip(ts[keep].tolist(), angles[keep].tolist(), strict=True):
+            if current is not None and abs(ai - current.angle) <= tolerance:
+                current.t_end = ti
+                continue
+            if current is not None:
                 current.closed = True
-                self._segments.append(self._new_segment(t, angle))
-        else:
-            self._segments.append(self._new_segment(t, angle))
-        self._latest_joint = t
+            current = _Segment(ti, ai, self.settle_time, self.settle_from_data)
+            segments.append(current)
+        self._latest_joint = float(ts[keep][-1])
         self._drain_pending()
         self._finalize_ready()
 
     def feed_rate(self, t: float, rate: float) -> None:
         """One gyro sample (stamp s, rate rad/s), in arrival order."""
-        if not self.stamps.gyro.keep_one(t):
-            return
-        self._latest_rate = max(self._latest_rate, t)
-        if self._latest_joint is not None and t <= self._latest_joint:
-            self._route_rate(t, rate)
-        elif not self._closed:
-            self._pending_rates.append((t, rate))
-            self._check_pending()
-        self._finalize_ready()
+        self.feed_rates((t,), (rate,))
 
     def feed_rates(self, t: ArrayLike, rate: ArrayLike) -> None:
-        """Many gyro samples in arrival order: routed in bulk where joints cover them."""
+        """Gyro samples (stamps s, rates rad/s) in arrival order: routed in bulk where joint
+        states cover them, the rest wait for one."""
         ts = np.asarray(t, dtype=float).ravel()
         rs = np.asarray(rate, dtype=float).ravel()
         if ts.shape != rs.shape:
@@ -294,32 +412,28 @@ class DwellSegmenter:
             ts, rs = ts[keep], rs[keep]
         if ts.size == 0:
             return
-        covered = 0
-        if self._latest_joint is not None and not self._pending_rates:
-            covered = int(np.searchsorted(ts, self._latest_joint, side="right"))
-            for segment in self._segments:
-                lo = np.searchsorted(ts[:covered], segment.t_start, "left")
-                hi = np.searchsorted(ts[:covered], segment.t_end, "right")
-                if hi > lo:
-                    segment.offer_rates(ts[lo:hi], rs[lo:hi])
         self._latest_rate = max(self._latest_rate, float(ts[-1]))
-        if self._closed:
-            return
-        self._pending_rates.extend(zip(ts[covered:].tolist(), rs[covered:].tolist(), strict=True))
-        self._check_pending()
-        self._finalize_ready()
+        self._take(ts, (rs,), self._pending_rates, _Segment.offer_rates)
 
     def feed_tilt(self, t: float, roll: float, pitch: float) -> None:
         """One inclinometer sample (stamp s, roll and pitch rad), in arrival order."""
-        if not self.stamps.tilt.keep_one(t):
+        self.feed_tilts((t,), (roll,), (pitch,))
+
+    def feed_tilts(self, t: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> None:
+        """Inclinometer samples (stamps s, roll and pitch rad) in arrival order."""
+        ts = np.asarray(t, dtype=float).ravel()
+        rl = np.asarray(roll, dtype=float).ravel()
+        pt = np.asarray(pitch, dtype=float).ravel()
+        if not ts.shape == rl.shape == pt.shape:
+            raise ValueError("t, roll and pitch must have the same length")
+        keep = self.stamps.tilt.keep(ts)
+        if not keep.all():
+            ts, rl, pt = ts[keep], rl[keep], pt[keep]
+        if ts.size == 0:
             return
-        self._latest_tilt = t if self._latest_tilt is None else max(self._latest_tilt, t)
-        if self._latest_joint is not None and t <= self._latest_joint:
-            self._route_tilt(t, roll, pitch)
-        elif not self._closed:
-            self._pending_tilt.append((t, roll, pitch))
-            self._check_pending()
-        self._finalize_ready()
+        latest = float(ts[-1])
+        self._latest_tilt = latest if self._latest_tilt is None else max(self._latest_tilt, latest)
+        self._take(ts, (rl, pt), self._pending_tilt, _Segment.offer_tilt)
 
     def close(self, *, wait_for_streams: bool = False) -> None:
         """No more joint states: the open segment ends at its last joint state.
@@ -352,33 +466,36 @@ class DwellSegmenter:
         """Why stationary segments were not taken as dwells (for diagnostics)."""
         return list(self._skipped)
 
+    def _open_segment(self) -> _Segment | None:
+        if not self._segments or self._segments[-1].closed:
+            return None
+        segment = self._segments[-1]
+        segment.flush()
+        return segment
+
     @property
     def open_dwell_duration(self) -> float:
         """Seconds of samples counted so far in the open segment's dwell (0 when none)."""
-        if not self._segments or self._segments[-1].closed:
+        segment = self._open_segment()
+        count = segment.count if segment is not None else 0
+        if segment is None or count < 2:
             return 0.0
-        segment = self._segments[-1]
-        count = segment.accumulator.count
-        if count < 2:
-            return 0.0
-        return (segment.last_sample - segment.first_sample) * count / (count - 1)
+        accumulator = segment.accumulator
+        return (accumulator.t_last - accumulator.t_first) * count / (count - 1)
 
     def snapshot_open_dwell(self) -> Dwell | None:
         """The open segment's dwell as it stands (None when too short); it stays open."""
-        if not self._segments or self._segments[-1].closed:
+        segment = self._open_segment()
+        if segment is None or segment.count < 2:
             return None
-        accumulator = self._segments[-1].accumulator
-        if accumulator.count < 2:
-            return None
-        return accumulator.finish(self._arw_floor)
+        return segment.accumulator.finish(self._arw_floor)
 
     @property
     def open_dwell_start(self) -> float | None:
         """Stamp from which the open segment's samples count (settled from the data, or t_s +
         settle_time at the latest), None when there is no open segment or it is settling."""
-        if not self._segments or self._segments[-1].closed:
-            return None
-        return self._segments[-1].settled_at
+        segment = self._open_segment()
+        return segment.settled_at if segment is not None else None
 
     @property
     def open_segment_start(self) -> float | None:
@@ -402,9 +519,10 @@ class DwellSegmenter:
     @property
     def open_scatter(self) -> float:
         """Per-sample standard deviation of the open segment's dwell so far (NaN when short)."""
-        if not self._segments or self._segments[-1].closed:
+        segment = self._open_segment()
+        if segment is None or segment.count < 2:
             return math.nan
-        return self._segments[-1].accumulator.std
+        return segment.accumulator.std
 
     @property
     def latest_joint_stamp(self) -> float | None:
@@ -414,47 +532,59 @@ class DwellSegmenter:
     @property
     def pending_count(self) -> int:
         """Samples waiting for a joint state that covers them."""
-        return len(self._pending_rates) + len(self._pending_tilt)
+        return self._pending_rates.count + self._pending_tilt.count
 
     # -- internals --------------------------------------------------------------------------
 
-    def _new_segment(self, t: float, angle: float) -> _Segment:
-        segment = _Segment(t, t, float(angle), self.settle_time)
-        if not self.settle_from_data:  # the fixed rule: settled at t_s + settle_time
-            segment.settle.settled_at = t + self.settle_time
-        return segment
+    def _take(
+        self,
+        t: np.ndarray,
+        values: tuple[np.ndarray, ...],
+        pending: _Queue,
+        offer: Callable[..., None],
+    ) -> None:
+        """Route the samples joint states cover (when none wait before them), queue the rest."""
+        covered = 0
+        if self._latest_joint is not None and not pending.count:
+            covered = int(np.searchsorted(t, self._latest_joint, side="right"))
+            self._route(t[:covered], tuple(v[:covered] for v in values), offer)
+        if not self._closed:
+            pending.push(t[covered:], *(v[covered:] for v in values))
+            self._check_pending()
+        self._finalize_ready()
 
-    def _segment_at(self, t: float) -> _Segment | None:
-        # Few segments are open at once (usually one or two): a reverse scan is cheapest.
-        for segment in reversed(self._segments):
-            if segment.t_start <= t <= segment.t_end:
-                return segment
-            if t > segment.t_end:
-                return None
-        return None
-
-    def _route_rate(self, t: float, rate: float) -> None:
-        segment = self._segment_at(t)
-        if segment is None:
+    def _route(
+        self, t: np.ndarray, values: tuple[np.ndarray, ...], offer: Callable[..., None]
+    ) -> None:
+        """Hand each segment the samples stamped within it (t in order)."""
+        if t.size == 0:
             return
-        at = segment.settled_at
-        if at is None:
-            segment.offer_rates(np.array([t]), np.array([rate]))
-        elif t >= at:
-            segment.add(t, rate)
-
-    def _route_tilt(self, t: float, roll: float, pitch: float) -> None:
-        segment = self._segment_at(t)
-        if segment is not None:
-            segment.offer_tilt(t, roll, pitch)
+        first = t[0]
+        reached = []  # the segments the samples can reach: the last ones
+        for segment in reversed(self._segments):
+            if segment.t_end < first:
+                break
+            reached.append(segment)
+        if not reached:
+            return
+        reached.reverse()
+        starts = np.fromiter((s.t_start for s in reached), float, len(reached))
+        ends = np.fromiter((s.t_end for s in reached), float, len(reached))
+        lo = np.searchsorted(t, starts, side="left").tolist()
+        hi = np.searchsorted(t, ends, side="right").tolist()
+        for segment, a, b in zip(reached, lo, hi, strict=True):
+            if b > a:
+                offer(segment, t[a:b], *(v[a:b] for v in values))
 
     def _drain_pending(self) -> None:
         latest = self._latest_joint
         assert latest is not None
-        while self._pending_rates and self._pending_rates[0][0] <= latest:
-            self._route_rate(*self._pending_rates.popleft())
-        while self._pending_tilt and self._pending_tilt[0][0] <= latest:
-            self._route_tilt(*self._pending_tilt.popleft())
+        rates = self._pending_rates.take_until(latest)
+        if rates is not None:
+            self._route(rates[0], rates[1:], _Segment.offer_rates)
+        tilt = self._pending_tilt.take_until(latest)
+        if tilt is not None:
+            self._route(tilt[0], tilt[1:], _Segment.offer_tilt)
 
     def _check_pending(self) -> None:
         if self.pending_count > self.max_pending:
@@ -472,17 +602,19 @@ class DwellSegmenter:
             if not (force or streams_past):
                 return
             self._segments.popleft()
-            segment.settle_now()
             self._finish(segment)
 
     def _finish(self, segment: _Segment) -> None:
-        accumulator = segment.accumulator
+        long_enough = segment.t_end - segment.t_start >= self.settle_time + self.min_dwell
+        if segment.offered < 2 and not long_enough:
+            return  # a joint state of a move: no dwell, nothing to say
+        segment.settle_now()
         where = f"segment at {math.degrees(segment.angle):.3f} deg"
-        if accumulator.count < 2:
-            if segment.t_end - segment.t_start >= self.settle_time + self.min_dwell:
-                self._skipped.append(f"{where}: {accumulator.count} gyro samples")
+        if segment.count < 2:
+            if long_enough:
+                self._skipped.append(f"{where}: {segment.count} gyro samples")
             return
-        dwell = accumulator.finish(self._arw_floor)
+        dwell = segment.accumulator.finish(self._arw_floor)
         if dwell.duration < self.min_dwell:
             self._skipped.append(f"{where}: dwell {dwell.duration:.3f} s < {self.min_dwell} s")
             return

@@ -87,10 +87,18 @@ def test_simulated_bags_recover_the_truth(
     )
     path = tmp_path / "bag"
     write_synthetic_bag(path, spec, recorder=recorder, namespace="/nfs")  # type: ignore[arg-type]
-    out = replay(path).to_json()
+    result = replay(path)
+    out = result.to_json()
     assert _error_deg(out["azimuth_deg"], azimuth) < 3.0 * out["sigma_deg"]
     assert out["sigma_deg"] < 2.0  # the fix carries information
     assert len(out["positions_deg"]) >= 3
+    if result.recorded is not None:
+        # the live fix (each message fed alone, in arrival order) and the replay (whole
+        # arrays) go through the same code: the same fix to the last bit
+        assert result.azimuth == result.recorded.azimuth
+        assert result.recorded.variances["variance"] == result.fix.variance
+        for term, value in result.fix.budget.items():
+            assert result.recorded.variances[f"variance_{term}"] == value, term
 
 
 def test_latitude_sources_in_order(tmp_path: Path) -> None:

@@ -3,6 +3,7 @@ dwell statistics on a white record from the physics world, the flicker/RRW dwell
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -60,12 +61,37 @@ def test_from_arrays_is_the_streaming_accumulator(n: int) -> None:
             ref.add(float(t[r, i]), float(rate[r, i]))
         for j in range(17):
             ref.add_tilt(float(roll[r, j]), float(pitch[r, j]))
-        got, want = acc.finish(1e-7), ref.finish(1e-7)
-        for name, value in vars(want).items():
-            other = getattr(got, name)
-            if isinstance(value, float):
-                assert other == pytest.approx(value, rel=1e-9, abs=1e-300), name
-            else:
-                assert other == value, name
-        assert acc.finish().mean_rate_variance == pytest.approx(
-            ref.finish().mean_rate_variance, rel=1e-9)
+        assert acc.finish(1e-7) == ref.finish(1e-7)  # bit for bit
+        assert acc.finish() == ref.finish()
+
+
+@pytest.mark.parametrize("n", [1, 2, 63, 64, 65, 1000, 5003])
+def test_the_bits_do_not_depend_on_the_chunking(n: int) -> None:
+    """Whole, one by one or in random chunks: the same dwell to the last bit (live = replay)."""
+    rng = np.random.default_rng(n)
+    t = 100.0 + np.arange(n) * 1e-3
+    rate = 7e-5 + 1e-4 * rng.standard_normal(n)
+    roll, pitch = 1e-3 + 1e-6 * rng.standard_normal((2, n))
+    whole = DwellAccumulator(0.5)
+    whole.add_many(t, rate)
+    whole.add_tilt_many(roll, pitch)
+    single = DwellAccumulator(0.5)
+    chunked = DwellAccumulator(0.5)
+    for i in range(min(n, 300)):
+        single.add(float(t[i]), float(rate[i]))
+        single.add_tilt(float(roll[i]), float(pitch[i]))
+    single.add_many(t[300:], rate[300:])
+    single.add_tilt_many(roll[300:], pitch[300:])
+    cuts = np.unique(np.concatenate(([0, n], rng.integers(0, n, size=max(1, n // 20)))))
+    for a, b in itertools.pairwise(cuts):
+        chunked.add_many(t[a:b], rate[a:b])
+        chunked.add_tilt_many(roll[a:b], pitch[a:b])
+    if n < 2:
+        assert whole.count == single.count == chunked.count == n
+        return
+    assert single.finish(1e-9) == whole.finish(1e-9) == chunked.finish(1e-9)
+    d = whole.finish()
+    assert d.mean_rate == pytest.approx(float(np.mean(rate)), rel=1e-13)
+    assert d.rate_std == pytest.approx(float(np.std(rate, ddof=1)), rel=1e-12)
+    assert d.pitch == pytest.approx(float(np.mean(pitch)), rel=1e-13)
+    assert d.tilt_variance == pytest.approx(float(np.var(pitch, ddof=1)) / n, rel=1e-9)

@@ -85,11 +85,38 @@ def test_live_arrival_order_gives_identical_dwells() -> None:
             live.feed_rate(t, value)
     live.close()
     assert len(live.dwells) == len(reference.dwells) == 3
-    for got, want in zip(live.dwells, reference.dwells, strict=True):
-        assert got.sample_count == want.sample_count
-        assert got.t_start == want.t_start and got.t_end == want.t_end
-        assert got.mean_rate == pytest.approx(want.mean_rate, rel=1e-12, abs=1e-18)
-        assert got.mean_rate_variance == pytest.approx(want.mean_rate_variance, rel=1e-9)
+    assert live.dwells == reference.dwells  # bit for bit
+
+
+@pytest.mark.parametrize("settle_from_data", [False, True])
+def test_chunks_of_any_size_give_the_same_bits(settle_from_data: bool) -> None:
+    """The orchestrator's batches (any size, before or after their joint states) and a whole
+    bag at once go through the same code to the same dwells, to the last bit."""
+    t_joint, angle, t_rate, rate = schedule()
+    tilt_t = np.arange(0.01, 16.0, 0.1)
+    roll = 1e-3 + 1e-6 * np.random.default_rng(2).standard_normal(tilt_t.size)
+    whole = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data)
+    whole.feed_joints(t_joint, angle)
+    whole.feed_tilts(tilt_t, roll, -roll)
+    whole.feed_rates(t_rate, rate)
+    whole.close()
+    rng = np.random.default_rng(5)
+    live = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data)
+    i = j = k = 0
+    while i < t_joint.size:  # joint states one by one; samples in random batches around them
+        live.feed_joint(float(t_joint[i]), float(angle[i]))
+        i += 1
+        n = int(rng.integers(0, 12))
+        end = min(t_rate.size, int(np.searchsorted(t_rate, t_joint[i - 1] + 0.03)), j + n)
+        live.feed_rates(t_rate[j:end], rate[j:end])
+        j = end
+        while k < tilt_t.size and tilt_t[k] <= t_joint[i - 1] + 0.05:
+            live.feed_tilt(float(tilt_t[k]), float(roll[k]), float(-roll[k]))
+            k += 1
+    live.feed_rates(t_rate[j:], rate[j:])
+    live.close()
+    assert len(whole.dwells) == 3
+    assert live.dwells == whole.dwells
 
 
 def test_open_dwell_duration_grows_then_resets_on_move() -> None:
