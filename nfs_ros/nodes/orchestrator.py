@@ -222,10 +222,29 @@ class Orchestrator(ManagedNode):
             "activate the orchestrator first"
         )
 
+    def _starting(self) -> bool:
+        """Still on the way to active: in a transition to it, or inactive just after configure
+        under autostart (activate follows at once). The service exists from configure on, so a
+        robot's first request can arrive in that window."""
+        state = self._state_machine.current_state[1]
+        if state in ("configuring", "activating"):
+            return True
+        recent = time.monotonic() - self._started < self.config.startup_wait
+        return state == "inactive" and recent and bool(self.get_parameter("autostart").value)
+
+    async def _wait_active(self) -> str:
+        """'' once active; a request that arrives while the node is starting waits for it
+        (startup_wait at most, as for the device streams), else the reason it is refused."""
+        parts = self._endpoints
+        while not self._active and parts is not None and self._starting():
+            self._configured().outputs.report(Phase.WAITING)
+            await parts.streams.tick()
+        return self._not_active()
+
     async def _on_find_north(
         self, request: FindNorth.Request, response: FindNorth.Response
     ) -> FindNorth.Response:
-        refused = self._not_active()
+        refused = await self._wait_active()
         if refused or not self._claim():
             response.success, response.message = False, refused or BUSY
             return response
@@ -241,7 +260,7 @@ class Orchestrator(ManagedNode):
         return response
 
     def _on_goal(self, goal: FindNorthAction.Goal) -> GoalResponse:
-        refused = self._not_active()
+        refused = "" if self._starting() else self._not_active()  # starting: execute waits
         if refused:
             self.get_logger().warning(f"goal rejected: {refused}")
             return GoalResponse.REJECT
@@ -252,9 +271,10 @@ class Orchestrator(ManagedNode):
 
     async def _execute_action(self, goal_handle: ServerGoalHandle) -> FindNorthAction.Result:
         result = FindNorthAction.Result()
-        if not self._claim():
+        refused = await self._wait_active()
+        if refused or not self._claim():
             goal_handle.abort()
-            result.success, result.message = False, BUSY
+            result.success, result.message = False, refused or BUSY
             return result
         goal = goal_handle.request
 
