@@ -32,6 +32,10 @@
     rotate_timeout: 60.0
     # longest a fix may take, s (a longer plan is refused, a longer run aborted) (range 10 to 86400)
     max_fix_time: 3600.0
+    # accuracy on demand: measure (adaptive re-planning) until the predicted 1-sigma heading error reaches this, deg (0: off, the scheme's plan; a request's own value wins) (range 0 to 10)
+    target_sigma_deg: 0.0
+    # budget of an on-demand fix, moves included, s: when spent, solve with the data so far (0: max_fix_time; a request's own value wins) (range 0 to 86400)
+    max_time: 0.0
     # a request before every required stream was seen waits this long for them, s (range 0 to 600)
     startup_wait: 20.0
     # a stream silent this long fails the fix, s (range 0.01 to 60)

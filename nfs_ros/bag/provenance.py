@@ -7,9 +7,10 @@ record ``nfs_ros``; string values, JSON inside:
 - ``nfs_ros.params``: the orchestrator's effective parameters, dotted ROS names -> value
   (a NaN latitude_deg as null);
 - ``nfs_ros.request``: the validated request: ``scheme``, ``dwell_time`` (s), ``latitude``
-  (rad, null while pending), ``latitude_source``, ``scheme_given``;
+  (rad, null while pending), ``latitude_source``, ``scheme_given``; for a fix on demand also
+  ``target_sigma_deg`` (0: none) and ``max_time`` (s, the budget used);
 - ``nfs_ros.plan``: the planned positions, ``[{"angle_deg", "dwell_s", "role"}, ...]`` (for
-  adaptive: the coarse stage; the fine stage is planned from the data).
+  adaptive and a fix on demand: the coarse stage; the rest is planned from the data).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def custom_data(
     latitude_source: str,
     scheme_given: bool,
     plan: Sequence[PlannedPosition],
+    demand: tuple[float, float] | None = None,
 ) -> dict[str, str]:
     """The custom_data of a fix's bag.
 
@@ -63,6 +65,7 @@ def custom_data(
         scheme, dwell_time, latitude, latitude_source, scheme_given: the validated request
             (latitude in rad; NaN while it is still pending).
         plan: the planned positions.
+        demand: (target σ deg, budget s) of a fix on demand, None for a plan.
     """
     request = {
         "scheme": scheme,
@@ -71,6 +74,8 @@ def custom_data(
         "latitude_source": latitude_source,
         "scheme_given": bool(scheme_given),
     }
+    if demand is not None:
+        request["target_sigma_deg"], request["max_time"] = float(demand[0]), float(demand[1])
     positions = [
         {"angle_deg": math.degrees(p.angle), "dwell_s": p.dwell, "role": p.role} for p in plan
     ]

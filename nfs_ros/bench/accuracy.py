@@ -148,22 +148,19 @@ def _floors(config: OrchestratorConfig) -> tuple[float, float]:
     return DwellSegmenter.for_config(config)._arw_floor, 0.0
 
 
-def simulate_cell(
-    scheme: str,
-    heading_deg: float,
-    latitude_deg: float,
-    runs: int,
+def simulated_runs(
     setting: Setting,
+    gamma: float,
+    phi: float,
+    runs: int,
     rng: np.random.Generator,
     *,
     rate_hz: float,
-    dwell: float | None = None,
     tilts: tuple[Array, Array] | None = None,
-) -> dict[str, Array]:
-    """``runs`` fixes of one cell through the physics and the estimator; base tilts drawn
-    uniformly up to the setting's maximum in any direction, or ``tilts`` (magnitude, direction)."""
+) -> tuple[FixRun, Array, Array]:
+    """``runs`` rigs of one cell (heading γ0, latitude φ, rad) at rest, every source of the
+    setting drawn per run: (the physics runs, the latitude each fix uses, the encoder zeros)."""
     arw_d, bi_d, rrw_d = GRADES[setting.grade]
-    gamma, phi = math.radians(heading_deg), math.radians(latitude_deg)
     cfg = setting.config()
     d2r = math.radians
     r = runs
@@ -212,6 +209,27 @@ def simulate_cell(
         tilt_mount_yaw=rng.standard_normal(r) * d2r(_sigma(setting, "tilt.misalignment_deg")),
     )
     lat_used = phi + rng.standard_normal(r) * d2r(_sigma(setting, "latitude_sigma_deg"))
+    return run, lat_used, zero
+
+
+def simulate_cell(
+    scheme: str,
+    heading_deg: float,
+    latitude_deg: float,
+    runs: int,
+    setting: Setting,
+    rng: np.random.Generator,
+    *,
+    rate_hz: float,
+    dwell: float | None = None,
+    tilts: tuple[Array, Array] | None = None,
+) -> dict[str, Array]:
+    """``runs`` fixes of one cell through the physics and the estimator; base tilts drawn
+    uniformly up to the setting's maximum in any direction, or ``tilts`` (magnitude, direction)."""
+    gamma, phi = math.radians(heading_deg), math.radians(latitude_deg)
+    cfg = setting.config()
+    r = runs
+    run, lat_used, zero = simulated_runs(setting, gamma, phi, r, rng, rate_hz=rate_hz, tilts=tilts)
     d = dwell if dwell is not None else dwell_time_for(scheme)
     fixes = run.visit_plan(plan(scheme, d, positions=MULTI_POSITIONS), settle=SETTLE)
     if scheme == "adaptive":
@@ -233,7 +251,7 @@ def simulate_cell(
     theta = np.array([[x.angle for x in f] for f in fixes]) + zero[:, None]
     dur = np.array([[x.duration for x in f] for f in fixes])
     omh = EARTH_RATE * math.cos(phi)
-    arw = deg_per_sqrt_h_to_rad_per_sqrt_s(arw_d)
+    arw = deg_per_sqrt_h_to_rad_per_sqrt_s(GRADES[setting.grade][0])
     return {
         "err": np.asarray(wrap_pi(azimuth - gamma)),
         "var": variance,

@@ -147,6 +147,23 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         10.0,
         86400.0,
     ),
+    # -- accuracy on demand (nfs_ros/orchestration/demand.py)
+    ParamSpec(
+        "target_sigma_deg",
+        0.0,
+        "accuracy on demand: measure (adaptive re-planning) until the predicted 1-sigma heading "
+        "error reaches this, deg (0: off, the scheme's plan; a request's own value wins)",
+        0.0,
+        10.0,
+    ),
+    ParamSpec(
+        "max_time",
+        0.0,
+        "budget of an on-demand fix, moves included, s: when spent, solve with the data so far "
+        "(0: max_fix_time; a request's own value wins)",
+        0.0,
+        86400.0,
+    ),
     ParamSpec(
         "startup_wait",
         20.0,
@@ -253,6 +270,8 @@ class OrchestratorConfig:
     stationary_tolerance_deg: float
     rotate_timeout: float
     max_fix_time: float
+    target_sigma_deg: float
+    max_time: float
     startup_wait: float
     stream_timeout: float
     expected_rate_hz: float

@@ -8,6 +8,7 @@ publishers (orchestration/outputs.py), the bag (orchestration/recording.py) and 
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -249,12 +250,10 @@ class Orchestrator(ManagedNode):
             response.success, response.message = False, refused or BUSY
             return response
         try:
-            success, message, fix = await self._run_fix(
-                request.scheme, request.dwell_time, request.use_latitude, request.latitude
-            )
+            success, message, fix, stop_reason = await self._run_fix(request)
         finally:
             self._busy = False
-        response.success, response.message = success, message
+        response.success, response.message, response.stop_reason = success, message, stop_reason
         if fix is not None:
             response.fix = fix
         return response
@@ -278,25 +277,25 @@ class Orchestrator(ManagedNode):
             return result
         goal = goal_handle.request
 
-        def feedback(phase: str, index: int, count: int, progress: float) -> None:
+        def feedback(
+            phase: str, index: int, count: int, progress: float, sigma_deg: float = math.nan, /
+        ) -> None:
             goal_handle.publish_feedback(
                 FindNorthAction.Feedback(
-                    phase=phase, position_index=index, position_count=count, progress=progress
+                    phase=phase, position_index=index, position_count=count, progress=progress,
+                    predicted_sigma_deg=sigma_deg,
                 )
-            )
+            )  # fmt: skip
 
         try:
-            success, message, fix = await self._run_fix(
-                goal.scheme,
-                goal.dwell_time,
-                goal.use_latitude,
-                goal.latitude,
+            success, message, fix, stop_reason = await self._run_fix(
+                goal,
                 feedback=feedback,
                 cancelled=lambda: goal_handle.is_cancel_requested or self._deactivated,
             )
         finally:
             self._busy = False
-        result.success, result.message = success, message
+        result.success, result.message, result.stop_reason = success, message, stop_reason
         if fix is not None:
             result.fix = fix
         if goal_handle.is_cancel_requested and not success:
@@ -309,15 +308,14 @@ class Orchestrator(ManagedNode):
 
     async def _run_fix(
         self,
-        scheme: str,
-        dwell_time: float,
-        use_latitude: bool,
-        latitude: float,
+        asked: FindNorth.Request | FindNorthAction.Goal,
         *,
         feedback: Feedback | None = None,
         cancelled: Callable[[], bool] = never,
-    ) -> tuple[bool, str, NorthFix | None]:
-        """Validate, check the streams, open the bag, run the sequence; (success, message, fix)."""
+    ) -> tuple[bool, str, NorthFix | None, str]:
+        """Validate, check the streams, open the bag, run the sequence; (success, message, fix,
+        what ended the measuring)."""
+        use_latitude = bool(asked.use_latitude)
         config = self.config
         parts = self._configured()
         streams, outputs = parts.streams, parts.outputs
@@ -332,13 +330,14 @@ class Orchestrator(ManagedNode):
                     cancelled=cancelled,
                 )
             request = validate_request(
-                scheme, dwell_time, use_latitude, latitude, config, streams.navsat_latitude()
-            )
+                asked.scheme, asked.dwell_time, use_latitude, asked.latitude, config,
+                streams.navsat_latitude(), asked.target_sigma_deg, asked.max_time,
+            )  # fmt: skip
             if not config.passive:
                 check_streams(streams, config)
         except (ConfigError, FixAbortedError) as exc:
             parts.sequence.fail(str(exc))
-            return False, str(exc), None
+            return False, str(exc), None, ""
         recorder = open_recorder(self, streams, outputs.heading_topic, config, request)
         run = FixRun(config, request, recorder)
         streams.run = run
@@ -361,7 +360,8 @@ class Orchestrator(ManagedNode):
         message = outcome.message
         if recorder is not None:
             message += f"; bag {recorder.path}"
-        return outcome.success, message, (published[0] if outcome.success else None)
+        fix = published[0] if outcome.success else None
+        return outcome.success, message, fix, outcome.stop_reason
 
     # -- diagnostics ------------------------------------------------------------------------------
 

@@ -32,8 +32,13 @@ class Phase(IntEnum):
         return self.name.lower()
 
 
-#: Per-request progress report: phase name, position index, position count, progress 0..1.
-Feedback = Callable[[str, int, int, float], None]
+class Feedback(Protocol):
+    """Per-request progress report: phase name, position index, position count, progress 0..1,
+    and the predicted 1σ of a fix on demand (deg; NaN when none)."""
+
+    def __call__(
+        self, phase: str, index: int, count: int, progress: float, sigma_deg: float = ..., /
+    ) -> None: ...
 
 
 class TurntablePort(Protocol):

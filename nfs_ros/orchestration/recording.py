@@ -7,6 +7,7 @@ nfs_ros/bag/provenance.py), so that `./nfs replay BAG` reproduces it without `--
 
 from __future__ import annotations
 
+import math
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -14,6 +15,7 @@ from typing import Any
 from rclpy.node import Node
 
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.demand import DemandPlanner
 from nfs_ros.core.schemes import plan
 from nfs_ros.errors import NfsError
 from nfs_ros.nodes.qos import LATCHED_QOS, STREAM_QOS
@@ -38,13 +40,21 @@ def open_recorder(
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S_%f")
     path = Path(config.bag_dir) / f"nfs_fix_{stamp}_{request.scheme}"
     path.parent.mkdir(parents=True, exist_ok=True)
-    planned = [] if config.passive else plan(
-        request.scheme, request.dwell_time,
-        resolve_quadrant=config.resolve_quadrant, positions=config.multi_position_count,
-    )  # fmt: skip
+    demand = request.demand
+    if demand is not None:
+        planned = DemandPlanner(
+            demand, latitude=request.latitude, errors=config.error_model(),
+            min_dwell=config.min_dwell,
+        ).coarse_plan()  # fmt: skip
+    else:
+        planned = [] if config.passive else plan(
+            request.scheme, request.dwell_time,
+            resolve_quadrant=config.resolve_quadrant, positions=config.multi_position_count,
+        )  # fmt: skip
     custom = provenance.custom_data(
         config, scheme=request.scheme, dwell_time=request.dwell_time, latitude=request.latitude,
         latitude_source=request.latitude_source, scheme_given=request.scheme_given, plan=planned,
+        demand=None if demand is None else (math.degrees(demand.target), demand.budget),
     )  # fmt: skip
     recorder = BagRecorder(path, custom_data=custom).open()
     for subscription, msgtype in streams.raw_subscriptions():

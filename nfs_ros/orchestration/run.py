@@ -76,6 +76,7 @@ class FixRun:
         self.monitored_dwell_start: float | None = None
         self.max_tilt = 0.0
         self.started = time.monotonic()
+        self.stop_reason = ""  # what ended the measuring (core.demand.STOP_*), once it ended
 
     def record(self, topic: str, data: bytes, stamp: float, log_time_ns: int) -> None:
         if self.recorder is not None and (self.freeze_stamp is None or stamp <= self.freeze_stamp):

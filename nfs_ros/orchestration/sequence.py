@@ -12,9 +12,17 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Protocol
 
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.demand import SCHEME as DEMAND_SCHEME
+from nfs_ros.core.demand import (
+    STOP_MAX_TIME,
+    STOP_PLAN,
+    DemandPlanner,
+    describe_stop,
+)
 from nfs_ros.core.estimators import solve, solve_positions
 from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
 from nfs_ros.core.types import Dwell, Fix
@@ -48,6 +56,7 @@ class FixOutcome:
     success: bool
     message: str
     vehicle: VehicleFix | None = None
+    stop_reason: str = ""  # what ended the measuring (core.demand.STOP_*), '' on failure
 
 
 def never() -> bool:
@@ -63,11 +72,15 @@ class FixSequence:
         streams: StreamsPort,
         status: StatusPort,
         log: Log,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        """``clock`` (s) times a fix on demand against its budget: the data's clock in a
+        simulation, monotonic time live."""
         self.turntable = turntable
         self.streams = streams
         self.status = status
         self.log = log
+        self.clock = clock
 
     async def run(
         self,
@@ -91,7 +104,12 @@ class FixSequence:
             else:
                 vehicle = await self.measure(run, feedback, cancelled)
             publish(vehicle)
-            message = describe(vehicle, request.scheme, run.request.latitude_source)
+            message = describe(vehicle, run.request.scheme, run.request.latitude_source)
+            if request.demand is not None:
+                message += "; " + describe_stop(
+                    run.stop_reason, request.demand, math.sqrt(vehicle.fix.variance),
+                    vehicle.duration,
+                )  # fmt: skip
             success = True
         except (FixAbortedError, NfsError) as exc:
             message, success, vehicle = str(exc), False, None
@@ -107,7 +125,7 @@ class FixSequence:
             if home_error:
                 message += f"; and {home_error}"
             self.fail(message, scheme=request.scheme)
-        return FixOutcome(success, message, vehicle)
+        return FixOutcome(success, message, vehicle, run.stop_reason if success else "")
 
     async def wait_ready(
         self,
@@ -165,6 +183,8 @@ class FixSequence:
         cancelled: Callable[[], bool],
     ) -> VehicleFix:
         config, request = run.config, run.request
+        if request.demand is not None:
+            return await self._measure_on_demand(run, feedback, cancelled)
         positions = order_for_travel(
             request.scheme,
             plan(
@@ -184,8 +204,8 @@ class FixSequence:
             position = positions[index]
             last = index == len(positions) - 1 and not fine_pending
             await self._dwell_at(
-                run, position, index, len(positions), done_time, planned_total, feedback,
-                cancelled, last=last,
+                run, position, index, len(positions),
+                partial(_plan_progress, done_time, planned_total), feedback, cancelled, last=last,
             )  # fmt: skip
             done_time += position.dwell
             index += 1
@@ -196,6 +216,13 @@ class FixSequence:
             Phase.SOLVING, progress=1.0, index=index, count=len(positions), scheme=request.scheme
         )
         dwells = await self._wait_dwells(run, len(positions))
+        run.stop_reason = STOP_PLAN
+        return self._solve(run, request.scheme, dwells, first_move)
+
+    def _solve(
+        self, run: FixRun, scheme: str, dwells: list[Dwell], first_move: float
+    ) -> VehicleFix:
+        request = run.request
         self.log.info(
             "dwells: "
             + ", ".join(
@@ -205,10 +232,94 @@ class FixSequence:
                 for d in dwells
             )
         )
-        fix = solve(request.scheme, dwells, latitude=request.latitude, errors=config.error_model())
+        fix = solve(scheme, dwells, latitude=request.latitude, errors=run.config.error_model())
         with run.lock:  # the stamps' verdict (nfs_ros/core/stamps.py), as replay applies it
             fix = run.segmenter.stamps.apply(fix)
         return vehicle_fix(run, fix, dwells, time.monotonic() - first_move)
+
+    # -- on demand: until the predicted sigma reaches the target --------------------------------
+
+    async def _measure_on_demand(
+        self, run: FixRun, feedback: Feedback | None, cancelled: Callable[[], bool]
+    ) -> VehicleFix:
+        """The coarse circle, then fine legs as core.demand.DemandPlanner decides them, until it
+        says stop; then the dwells are closed and solved as a plan's are (the bag replays to the
+        same fix: every dwell counts, whatever ended it)."""
+        config, request = run.config, run.request
+        demand = request.demand
+        assert demand is not None
+        planner = DemandPlanner(
+            demand, latitude=request.latitude, errors=config.error_model(),
+            min_dwell=config.min_dwell,
+        )  # fmt: skip
+        start, first_move = self.clock(), time.monotonic()
+
+        def remaining() -> float:
+            return demand.budget - (self.clock() - start)
+
+        def dwells_so_far() -> list[Dwell]:
+            with run.lock:
+                dwells = run.segmenter.dwells
+                snapshot = run.segmenter.snapshot_open_dwell()
+            return [*dwells, snapshot] if snapshot is not None else dwells
+
+        def sigma_deg() -> float:
+            p = planner.prediction
+            return math.degrees(p.sigma) if p is not None else math.nan
+
+        measured = 0.0  # s of the completed dwells and legs
+        standing = 0.0  # s the open dwell held when the leg under way began
+
+        def progress(extra: float) -> float:
+            if demand.target > 0.0:
+                return planner.progress(measured + max(extra - standing, 0.0))
+            return min(1.0, (self.clock() - start) / demand.budget)
+
+        coarse = planner.coarse_plan()
+        stops, move_cost, reason = 0, 0.0, ""
+        for position in coarse:
+            began = self.clock()
+            await self._dwell_at(
+                run, position, stops, stops + 1, progress, feedback, cancelled, sigma=sigma_deg
+            )
+            if stops:  # the first position is where the table stands: no move
+                move_cost = max(move_cost, self.clock() - began - position.dwell)
+            stops += 1
+            measured += position.dwell
+        while not reason:
+            here = self.turntable.angle()
+            here = coarse[-1].angle if here is None else here
+            with run.lock:
+                standing = run.segmenter.open_dwell_duration
+            leg = planner.next_leg(dwells_so_far(), here, remaining(), move_cost)
+            if leg.dwell <= 0.0:
+                reason = STOP_MAX_TIME
+                break
+            if leg.extend:  # the dwell the table stands at goes on: its cumulative length
+                position = PlannedPosition(here, standing + leg.dwell, "fine")
+            else:
+                position, standing = PlannedPosition(leg.angle, leg.dwell, "fine"), 0.0
+                stops += 1
+            began = self.clock()
+            reason = await self._dwell_at(
+                run, position, stops - 1, stops, progress, feedback, cancelled,
+                sigma=sigma_deg, until=lambda: planner.stop(dwells_so_far(), remaining()),
+                extend=leg.extend,
+            )  # fmt: skip
+            with run.lock:
+                got = run.segmenter.open_dwell_duration - standing
+            if not leg.extend:
+                move_cost = max(move_cost, self.clock() - began - got)
+            measured += got
+        run.stop_reason = reason
+        with run.lock:  # as a plan's last dwell: it ends here, and so does the bag
+            run.freeze_stamp = run.segmenter.latest_joint_stamp
+            run.segmenter.close(wait_for_streams=True)
+        self.status.report(
+            Phase.SOLVING, progress=1.0, index=stops, count=stops, scheme=DEMAND_SCHEME
+        )
+        dwells = await self._wait_dwells(run, stops)
+        return self._solve(run, DEMAND_SCHEME, dwells, first_move)
 
     async def _dwell_at(
         self,
@@ -216,33 +327,42 @@ class FixSequence:
         position: PlannedPosition,
         index: int,
         count: int,
-        done_time: float,
-        planned_total: float,
+        progress_of: Callable[[float], float],
         feedback: Feedback | None,
         cancelled: Callable[[], bool],
         *,
-        last: bool,
-    ) -> None:
+        last: bool = False,
+        sigma: Callable[[], float] = lambda: math.nan,
+        until: Callable[[], str] | None = None,
+        extend: bool = False,
+    ) -> str:
+        """Move to the position (unless there), settle, measure until the open dwell holds
+        ``position.dwell`` s, or until ``until`` gives a reason to stop (returned; '' else).
+
+        ``progress_of`` maps the seconds measured in the open dwell to the progress 0..1;
+        ``sigma`` is the predicted 1σ (deg) the feedback reports; ``extend``: the dwell the
+        table stands at goes on (no rotating, no settling reported)."""
         config = run.config
 
         def report(phase: Phase, extra: float = 0.0) -> None:
-            progress = min(1.0, (done_time + extra) / planned_total) if planned_total else 0.0
+            progress = progress_of(extra)
             self.status.report(
                 phase, progress=progress, index=index, count=count, scheme=run.request.scheme
             )
             if feedback is not None:
-                feedback(phase.label, index, count, progress)
+                feedback(phase.label, index, count, progress, sigma())
 
-        report(Phase.ROTATING)
+        here = self.turntable.angle()
+        tolerance = max(math.radians(config.stationary_tolerance_deg), 1e-9)
+        stay = here is not None and abs(math.remainder(here - position.angle, 2 * math.pi)) < (
+            tolerance
+        )
+        if not extend:
+            report(Phase.ROTATING)
         with run.lock:  # the disturbance guard watches dwells only, never a move
             run.monitored_dwell_start = None
             run.monitor.reset()
-        here = self.turntable.angle()
-        tolerance = max(math.radians(config.stationary_tolerance_deg), 1e-9)
-        if (
-            here is not None
-            and abs(math.remainder(here - position.angle, 2 * math.pi)) < tolerance
-        ):
+        if stay and here is not None:
             reached = here  # already there (the first position, usually): no move, no settling
             await self.streams.tick()
         else:
@@ -251,8 +371,9 @@ class FixSequence:
                 config.rotate_timeout,
                 lambda: "cancelled" if cancelled() else over_time(run),
             )
-        # Wait for the segmenter to see the stationary segment at the angle reached.
-        report(Phase.SETTLING)
+        if not extend:  # wait for the segmenter to see the stationary segment at the angle reached
+            report(Phase.SETTLING)
+        reason = ""
         while True:
             check_run(run, cancelled, self.streams)
             with run.lock:
@@ -264,7 +385,8 @@ class FixSequence:
                     run.monitored_dwell_start = start
             if run.monitored_dwell_start is not None and measured > 0.0:
                 report(Phase.MEASURING, min(measured, position.dwell))
-            if run.monitored_dwell_start is not None and measured >= position.dwell:
+                reason = until() if until is not None else ""
+            if reason or (run.monitored_dwell_start is not None and measured >= position.dwell):
                 break
             await self.streams.tick()
         if last:
@@ -273,6 +395,7 @@ class FixSequence:
             with run.lock:
                 run.freeze_stamp = run.segmenter.latest_joint_stamp
                 run.segmenter.close(wait_for_streams=True)
+        return reason
 
     async def _wait_dwells(self, run: FixRun, expected: int) -> list[Dwell]:
         """The ``expected`` dwells once final: the last one's samples still in flight arrive
@@ -387,6 +510,11 @@ class FixSequence:
             self.log.error(f"return home failed: {exc}")
             return f"return home failed: {exc}"
         return ""
+
+
+def _plan_progress(done: float, total: float, extra: float) -> float:
+    """Progress of a plan: ``done`` s of its ``total`` dwelt, and ``extra`` s of the open one."""
+    return min(1.0, (done + extra) / total) if total else 0.0
 
 
 def order_for_travel(scheme: str, positions: list[PlannedPosition]) -> list[PlannedPosition]:

@@ -365,12 +365,22 @@ class FixRun:
             [p.role for p in positions], **kw,
         )
 
-    def _slot(self, target: Array, dwell: float, role: str, settle: float) -> list[Dwell]:
+    def stay(self, dwell: float, role: str = "") -> list[Dwell]:
+        """Go on dwelling where every run stands (no move: the same index error, no ringing,
+        no settling), as a dwell extended in place; per run, the dwell of this stretch."""
+        return self._slot(np.zeros(self.runs), float(dwell), role, 0.0, stay=True)
+
+    def _slot(
+        self, target: Array, dwell: float, role: str, settle: float, *, stay: bool = False
+    ) -> list[Dwell]:
         cfg, f, dt = self.table, self.gyro.config.rate_hz, self.gyro.dt
         for t in target:
             check_target(float(t), cfg)
-        index_error = self._rng.standard_normal(self.runs) * cfg.index_sigma
-        distance = target + self.zero + index_error - self.theta
+        if stay:
+            index_error, distance = self.index_error, np.zeros(self.runs)
+        else:
+            index_error = self._rng.standard_normal(self.runs) * cfg.index_sigma
+            distance = target + self.zero + index_error - self.theta
         arrive = move_time(distance, cfg.max_rate, cfg.acceleration)
         m = max(2, round(dwell * f))
         first = np.ceil((arrive + settle) * f - 1e-9).astype(np.int64)  # first dwell sample

@@ -8,17 +8,20 @@ from __future__ import annotations
 
 import asyncio
 import math
+import re
 import subprocess
 import sys
 import time
 
 import numpy as np
+import pytest
 
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.errors import ConfigError
 from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
-from nfs_ros.orchestration.sequence import FixSequence
+from nfs_ros.orchestration.sequence import FixOutcome, FixSequence
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -141,3 +144,84 @@ def test_the_sequence_modules_import_no_ros() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "[]"
+
+
+def on_demand(target_sigma_deg: float, max_time: float) -> tuple[Rig, FixOutcome]:
+    """A fix on demand over the rig, timed by the rig's own clock."""
+    config = OrchestratorConfig.from_mapping(
+        {"gyro.arw_deg_per_sqrt_h": 0.012, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(211.0), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    request = validate_request(
+        "", 0.0, True, latitude, config, None, target_sigma_deg, max_time
+    )
+    run = FixRun(config, request)
+    rig.run = run
+    start = rig.t
+    sequence = FixSequence(rig, rig, rig, rig, clock=lambda: rig.t - start)
+
+    def finish() -> None:
+        rig.run = None
+
+    outcome = asyncio.run(sequence.run(run, publish=lambda _v: None, finish=finish))
+    assert outcome.success, outcome.message
+    assert outcome.vehicle is not None
+    return rig, outcome
+
+
+def test_a_target_sigma_stops_the_fix_once_reached() -> None:
+    rig, outcome = on_demand(1.0, 0.0)
+    assert outcome.vehicle is not None
+    assert outcome.stop_reason == "target"
+    assert "target 1.000 deg reached" in outcome.message
+    fix = outcome.vehicle.fix
+    sigma = math.degrees(math.sqrt(fix.variance))
+    assert sigma <= 1.0
+    assert sigma > 0.9  # it stopped near the target, not after a long plan
+    assert fix.scheme == "adaptive"
+    # the Cramér–Rao minimum for 1 deg is 13 s: measuring stopped well before a 30 s plan
+    assert fix.measuring_time < 2.0 * 12.8 + 8.0, fix.measuring_time
+    error = math.remainder(outcome.vehicle.azimuth - rig.azimuth, 2 * math.pi)
+    assert abs(error) < 5.0 * math.sqrt(fix.variance)
+
+
+def test_max_time_ends_the_fix_and_says_so() -> None:
+    _rig, outcome = on_demand(0.3, 40.0)
+    assert outcome.vehicle is not None
+    assert outcome.stop_reason == "max_time"
+    assert "max_time 40 s spent before target 0.300 deg" in outcome.message
+    fix = outcome.vehicle.fix
+    assert math.degrees(math.sqrt(fix.variance)) > 0.3  # not reached, and honest about it
+    assert fix.measuring_time < 40.0
+
+
+@pytest.mark.parametrize(
+    ("target", "max_time", "reason"),
+    [
+        (math.nan, 0.0, "target_sigma_deg must be a number in [0, 10] deg"),
+        (-0.5, 0.0, "target_sigma_deg must be a number in [0, 10] deg"),
+        (0.3, math.inf, "max_time must be a number in [0, 86400] s"),
+        (0.3, -1.0, "max_time must be a number in [0, 86400] s"),
+        (0.3, 5.0, "max_time 5 s cannot hold the coarse stage and a fine pair"),
+        (0.3, 7200.0, "max_time 7200 s beyond max_fix_time 3600 s"),
+    ],
+)
+def test_a_bad_target_or_max_time_is_refused_with_its_reason(
+    target: float, max_time: float, reason: str
+) -> None:
+    config = OrchestratorConfig.from_mapping({})
+    with pytest.raises(ConfigError, match=re.escape(reason)):
+        validate_request("", 0.0, True, 0.7, config, None, target, max_time)
+
+
+def test_a_target_with_an_explicit_plan_scheme_is_refused() -> None:
+    config = OrchestratorConfig.from_mapping({})
+    with pytest.raises(ConfigError, match="re-plan the way the adaptive scheme does"):
+        validate_request("four_position", 0.0, True, 0.7, config, None, 0.3, 0.0)
+    # the parameter's target applies to requests of the default scheme only
+    config = OrchestratorConfig.from_mapping({"target_sigma_deg": 0.3})
+    assert validate_request("four_position", 0.0, True, 0.7, config, None).demand is None
+    asked = validate_request("", 0.0, True, 0.7, config, None)
+    assert asked.demand is not None and asked.scheme == "adaptive"
+    assert asked.demand.budget == config.max_fix_time
