@@ -1,4 +1,6 @@
-"""`./nfs find-north [--scheme S] [--dwell S] [--json]`: ask a running system for a fix.
+"""`./nfs find-north [--scheme S] [--dwell S] [--target-sigma DEG] [--max-time S] [--json]`: ask a
+running system for a fix (with --target-sigma/--max-time: a fix on demand, measured until the
+predicted σ reaches the target or the time is spent; the answer says which).
 
 The client always ends, and says why:
 - Ctrl-C (or SIGTERM) cancels the action's goal at once (the orchestrator stops the turntable and
@@ -50,6 +52,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheme", default="", help="scheme ('' = the configured default)")
     parser.add_argument("--dwell", type=float, default=0.0, help="s per position (0 = default)")
     parser.add_argument("--latitude", type=float, default=None, help="deg, overrides the node's")
+    parser.add_argument(
+        "--target-sigma",
+        type=float,
+        default=0.0,
+        help="deg: measure until the predicted 1-sigma reaches it (0 = the node's parameter)",
+    )
+    parser.add_argument(
+        "--max-time",
+        type=float,
+        default=0.0,
+        help="s: budget of a fix on demand, moves included (0 = the node's parameter)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--action", action="store_true", help="use the action (progress, cancel)")
     parser.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of the system")
@@ -69,6 +83,12 @@ def _request_fields(args: argparse.Namespace) -> dict[str, Any]:
     if not math.isfinite(args.dwell) or args.dwell < 0:
         raise ConfigError(f"--dwell must be a finite number >= 0, got {args.dwell}")
     fields: dict[str, Any] = {"scheme": args.scheme, "dwell_time": float(args.dwell)}
+    for option, name in (("target_sigma", "target_sigma_deg"), ("max_time", "max_time")):
+        value = getattr(args, option)
+        if not (math.isfinite(value) and value >= 0):
+            flag = "--" + option.replace("_", "-")
+            raise ConfigError(f"{flag} must be a finite number >= 0, got {value}")
+        fields[name] = float(value)
     if args.latitude is not None:
         if not (math.isfinite(args.latitude) and abs(args.latitude) <= 90.0):
             raise ConfigError(f"--latitude must be within [-90, 90] deg, got {args.latitude}")
@@ -80,7 +100,13 @@ def _request_fields(args: argparse.Namespace) -> dict[str, Any]:
     return fields
 
 
-def default_timeout(params: dict[str, Any], scheme: str, dwell: float) -> float:
+def default_timeout(
+    params: dict[str, Any],
+    scheme: str,
+    dwell: float,
+    target_sigma_deg: float = 0.0,
+    max_time: float = 0.0,
+) -> float:
     """The client's timeout for a request, from the orchestrator's parameters (or defaults)."""
     from nfs_ros.core.config import PARAM_SPECS
     from nfs_ros.core.fix_time import fix_time
@@ -88,6 +114,12 @@ def default_timeout(params: dict[str, Any], scheme: str, dwell: float) -> float:
     def value(name: str) -> Any:
         return params.get(name, PARAM_SPECS[name].default if name in PARAM_SPECS else None)
 
+    demand = max_time > 0 or (
+        scheme in ("", "adaptive") and (target_sigma_deg or float(value("target_sigma_deg"))) > 0
+    )
+    if demand:  # its budget, then the move home
+        budget = max_time or float(value("max_time")) or float(value("max_fix_time"))
+        return budget + float(value("rotate_timeout")) + TIMEOUT_MARGIN
     scheme = scheme or str(value("scheme"))
     dwell = dwell or float(value("dwell_time"))
     rotate_timeout = float(value("rotate_timeout"))
@@ -228,6 +260,8 @@ class FixClient:
             if feedback.position_count
             else ""
         )
+        sigma = feedback.predicted_sigma_deg
+        where += f" sigma {sigma:.3f} deg" if math.isfinite(sigma) and sigma > 0 else ""
         sys.stderr.write(f"\r[{bar}] {100 * feedback.progress:5.1f}% {feedback.phase:<10}{where}")
         sys.stderr.flush()
 
@@ -247,6 +281,8 @@ PLAN_PARAMETERS = [
     "resolve_quadrant",
     "multi_position.count",
     "max_fix_time",
+    "target_sigma_deg",
+    "max_time",
 ]
 
 
@@ -314,6 +350,7 @@ def run(args: argparse.Namespace) -> int:
         if not result.success:
             raise FixAbortedError(result.message)
         summary = north_fix_summary(result.fix)
+        summary["stop_reason"] = result.stop_reason
         print(json.dumps(summary) if args.json else format_fix(summary))
         return 0
     except Interrupted:  # before the request was sent: nothing to undo
@@ -332,7 +369,13 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 def _timeout(client: FixClient, fields: dict[str, Any]) -> float:
     params = client.server_parameters(PLAN_PARAMETERS)
-    return default_timeout(params, str(fields["scheme"]), float(fields["dwell_time"]))
+    return default_timeout(
+        params,
+        str(fields["scheme"]),
+        float(fields["dwell_time"]),
+        float(fields["target_sigma_deg"]),
+        float(fields["max_time"]),
+    )
 
 
 def _cancel(client: FixClient, goal: Any) -> int:

@@ -147,4 +147,7 @@ def format_fix(summary: dict[str, object]) -> str:
         text += f"; AMBIGUOUS, mirror solution {summary['azimuth_alternative_deg']:.3f} deg"
     if not summary["reliable"]:
         text += f"; flagged: {summary['warning']}"
+    ended = summary.get("stop_reason")
+    if ended and ended != "plan":  # a fix on demand: what ended its measuring
+        text += f"; ended by {ended}"
     return text
