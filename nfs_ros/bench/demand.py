@@ -17,6 +17,9 @@ Per target σ (KVH grade at 45° latitude, headings drawn uniformly):
 Two settings: ``white`` (ARW only, level base: the bound's own assumptions) and ``all`` (every
 source of `bench accuracy`'s all-sources section: tilted base, bias instability, rate random
 walk, drift, scale factor, inclinometer, indexing, latitude error, stage ringing).
+
+``--live``: one fix end to end through real processes (`./nfs bringup --sim`, `./nfs find-north
+--action --target-sigma ... --json`, DDS between them), then `./nfs replay --check` of its bag.
 """
 
 from __future__ import annotations
@@ -295,6 +298,50 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+LIVE_TARGET_DEG = 1.0  # a KVH-grade fix of about a minute at 40° (the bringup's sim latitude)
+
+
+def live_fix(target_deg: float = LIVE_TARGET_DEG) -> dict[str, Any]:
+    """One fix on demand through real processes and DDS, and the replay check of its bag."""
+    import tempfile
+    from pathlib import Path
+
+    import domain_coordinator
+
+    from nfs_ros.bench.processes import Bringup, run_nfs
+
+    with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        system = Bringup(work, int(domain), {"orchestrator": {"scheme": "four_position"}})
+        try:
+            system.wait_running()
+            started = time.monotonic()
+            answer = system.find_north(
+                "--action", "--target-sigma", f"{target_deg:g}", "--max-time", "600", "--json",
+                timeout=900.0,
+            )  # fmt: skip
+            wall = time.monotonic() - started
+        finally:
+            system.stop()
+        out: dict[str, Any] = {"target_deg": target_deg, "exit": answer.returncode, "wall_s": wall}
+        if answer.returncode != 0:
+            out["error"] = answer.stderr.strip()[-300:]
+            return out
+        summary = json.loads(answer.stdout.strip().splitlines()[-1])
+        out.update(
+            sigma_deg=summary["sigma_deg"],
+            stop_reason=summary.get("stop_reason"),
+            azimuth_deg=summary["azimuth_deg"],
+            scheme=summary["scheme"],
+        )
+        bags = sorted(system.bag_dir.glob("nfs_fix_*"))
+        if bags:
+            check = run_nfs(["replay", "--check", str(bags[-1])], work, "check", timeout=300.0)
+            out["replay_check_exit"] = check.returncode
+            out["replay_check"] = (check.stdout.strip() or check.stderr.strip())[-300:]
+        return out
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `./nfs bench demand`."""
     parser.add_argument("--json", action="store_true", help="one JSON object per row")
@@ -305,6 +352,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--settings", default="white,all", help="white, all (comma-separated)")
     parser.add_argument("--rate", type=float, default=RATE_HZ, help=f"gyro Hz ({RATE_HZ:g})")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--live", action="store_true", help="also one fix through real processes and DDS"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -326,11 +376,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"  [{time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     rows = run_bench(args.runs, args.seed, targets, names, args.rate, progress)
+    live = None
+    if args.live:
+        progress(f"live: one fix to {LIVE_TARGET_DEG:g} deg through ./nfs bringup --sim")
+        live = live_fix()
     if args.json:
         for r in rows:
             print(json.dumps(r))
+        if live is not None:
+            print(json.dumps({"live": live}))
         return 0
     print(table(rows))
+    if live is not None:
+        print(f"\nlive (real processes, DDS, sim devices at 40 deg): {json.dumps(live)}")
     print(
         f"\n{args.runs} fixes per row, gyro at {args.rate:g} Hz on the simulated clock, "
         f"{time.perf_counter() - start:.0f} s."

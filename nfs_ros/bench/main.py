@@ -13,6 +13,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "replay": ("nfs_ros.bench.system_replay", "replay vs rosbags; replay --check over 100 bags"),
     "allan": ("nfs_ros.bench.allan", "Allan deviation speed and memory vs allantools"),
     "faults": ("nfs_ros.bench.faults", "bad requests, files, bags, signals, devices: handled?"),
+    "demand": ("nfs_ros.bench.demand", "accuracy on demand: time to a sigma target vs T_min"),
 }
 
 
