@@ -21,7 +21,7 @@ from nfs_ros.errors import ConfigError
 from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
-from nfs_ros.orchestration.sequence import FixOutcome, FixSequence
+from nfs_ros.orchestration.sequence import FixSequence
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -146,8 +146,11 @@ def test_the_sequence_modules_import_no_ros() -> None:
     assert out.strip() == "[]"
 
 
-def on_demand(target_sigma_deg: float, max_time: float) -> tuple[Rig, FixOutcome]:
-    """A fix on demand over the rig, timed by the rig's own clock."""
+def on_demand(
+    target_sigma_deg: float, max_time: float, ended: str, says: str
+) -> tuple[Rig, VehicleFix]:
+    """A fix on demand over the rig, timed by the rig's own clock: it succeeds, ``ended`` is its
+    stop_reason and its message ``says`` so."""
     config = OrchestratorConfig.from_mapping(
         {"gyro.arw_deg_per_sqrt_h": 0.012, "settle_time": 0.2, "record": False}
     )
@@ -167,31 +170,27 @@ def on_demand(target_sigma_deg: float, max_time: float) -> tuple[Rig, FixOutcome
     outcome = asyncio.run(sequence.run(run, publish=lambda _v: None, finish=finish))
     assert outcome.success, outcome.message
     assert outcome.vehicle is not None
-    return rig, outcome
+    assert outcome.stop_reason == ended
+    assert says in outcome.message
+    return rig, outcome.vehicle
 
 
 def test_a_target_sigma_stops_the_fix_once_reached() -> None:
-    rig, outcome = on_demand(1.0, 0.0)
-    assert outcome.vehicle is not None
-    assert outcome.stop_reason == "target"
-    assert "target 1.000 deg reached" in outcome.message
-    fix = outcome.vehicle.fix
+    rig, vehicle = on_demand(1.0, 0.0, "target", "target 1.000 deg reached")
+    fix = vehicle.fix
     sigma = math.degrees(math.sqrt(fix.variance))
     assert sigma <= 1.0
     assert sigma > 0.9  # it stopped near the target, not after a long plan
     assert fix.scheme == "adaptive"
     # the Cramér–Rao minimum for 1 deg is 13 s: measuring stopped well before a 30 s plan
     assert fix.measuring_time < 2.0 * 12.8 + 8.0, fix.measuring_time
-    error = math.remainder(outcome.vehicle.azimuth - rig.azimuth, 2 * math.pi)
+    error = math.remainder(vehicle.azimuth - rig.azimuth, 2 * math.pi)
     assert abs(error) < 5.0 * math.sqrt(fix.variance)
 
 
 def test_max_time_ends_the_fix_and_says_so() -> None:
-    _rig, outcome = on_demand(0.3, 40.0)
-    assert outcome.vehicle is not None
-    assert outcome.stop_reason == "max_time"
-    assert "max_time 40 s spent before target 0.300 deg" in outcome.message
-    fix = outcome.vehicle.fix
+    _rig, vehicle = on_demand(0.3, 40.0, "max_time", "max_time 40 s spent before target 0.300")
+    fix = vehicle.fix
     assert math.degrees(math.sqrt(fix.variance)) > 0.3  # not reached, and honest about it
     assert fix.measuring_time < 40.0
 
