@@ -149,7 +149,7 @@ def _ingest_fix(
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from nfs_ros.nodes.system import init_context
+    from nfs_ros.nodes.context import init_context
 
     context = init_context(domain)
     node = Node("bench_client", namespace="nfs", context=context)
@@ -224,7 +224,8 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
     from nfs_interfaces.srv import FindNorth
     from rclpy.node import Node
 
-    from nfs_ros.nodes.system import NorthFinderSystem, SystemOptions, init_context
+    from nfs_ros.nodes.context import init_context
+    from nfs_ros.nodes.system import NorthFinderSystem, SystemOptions
 
     rows = []
     with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:

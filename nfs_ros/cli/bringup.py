@@ -8,14 +8,8 @@ import threading
 from pathlib import Path
 from types import FrameType
 
-from nfs_ros.nodes.system import (
-    ALL_NODES,
-    DEFAULT_NAMESPACE,
-    NorthFinderSystem,
-    SystemOptions,
-    default_params_files,
-    init_context,
-)
+from nfs_ros.nodes.context import DEFAULT_NAMESPACE, init_context
+from nfs_ros.nodes.system import ALL_NODES, NorthFinderSystem, SystemOptions, default_params_files
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -42,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
     from nfs_interfaces.srv import FindNorth
     from rclpy.node import Node
 
+    from nfs_ros.nodes.context import init_context
     from nfs_ros.nodes.fix_messages import north_fix_summary
-    from nfs_ros.nodes.system import NorthFinderSystem, SystemOptions, init_context
+    from nfs_ros.nodes.system import NorthFinderSystem, SystemOptions
 
     sim: dict[str, Any] = {}
     if args.azimuth is not None:

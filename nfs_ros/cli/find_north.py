@@ -27,7 +27,7 @@ from types import FrameType
 from typing import Any
 
 from nfs_ros.errors import ConfigError, FixAbortedError, NfsError
-from nfs_ros.nodes.system import DEFAULT_NAMESPACE
+from nfs_ros.nodes.context import DEFAULT_NAMESPACE
 
 #: s without a status message (published at 2 Hz and at every change) that means the server is
 #: gone; 2.5 s leaves room for a loaded machine (stalls of 1.2 s were seen) within 5 s.
@@ -292,8 +292,8 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.action import ActionClient
     from rclpy.node import Node
 
+    from nfs_ros.nodes.context import init_context
     from nfs_ros.nodes.fix_messages import format_fix, north_fix_summary
-    from nfs_ros.nodes.system import init_context
 
     fields = _request_fields(args)
     context = init_context(args.domain_id)

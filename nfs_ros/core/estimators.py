@@ -41,12 +41,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import partial
+from functools import lru_cache, partial
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
+from nfs_ros.core.allan import chi2_ppf
 from nfs_ros.core.geometry import BaseNormal, estimate_base_normal, rotate_xy, tilt_of
 from nfs_ros.core.model import bias_mean_covariance, rate_coefficients
 from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel, Fix
@@ -130,6 +130,16 @@ class BatchResult:
 
 
 # -- the model ------------------------------------------------------------------------------
+
+
+@lru_cache(maxsize=256)
+def _misfit_limit(dof: int) -> float:
+    """The χ² value a fit of ``dof`` degrees of freedom exceeds with probability MISFIT_P.
+
+    allan.chi2_ppf (within 5e-12 of scipy's isf here), not scipy.stats: importing that took
+    6 s of every node's and client's start-up under load.
+    """
+    return chi2_ppf(1.0 - MISFIT_P, float(dof))
 
 
 def _coefficients(
@@ -482,7 +492,7 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
     reasons = [""] * r
     rss_min = _rss(q, gamma[:, None])[:, 0]
     dof = np.maximum(n - 2 - drift.astype(int), 1)
-    limit = np.asarray(chi2.isf(MISFIT_P, dof), dtype=float)
+    limit = np.array([_misfit_limit(int(d)) for d in dof], dtype=float)
     for i in np.flatnonzero(rss_min > limit):
         reasons[i] = (
             f"the rates do not fit the Earth-rate model (chi^2 {rss_min[i]:.1f} > "

@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from rclpy.context import Context
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -24,6 +23,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import NavSatFix, NavSatStatus
 
 from nfs_ros.errors import ConfigError, DeviceError
+from nfs_ros.nodes.context import DEFAULT_NAMESPACE
 from nfs_ros.nodes.gyro_driver import GyroDriver
 from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
 from nfs_ros.nodes.orchestrator import Orchestrator
@@ -35,7 +35,6 @@ from nfs_ros.resources import config_dir
 
 DRIVER_NODES = ("gyro_driver", "inclinometer_driver", "turntable")
 ALL_NODES = (*DRIVER_NODES, "orchestrator")
-DEFAULT_NAMESPACE = "nfs"
 
 
 def default_params_files(sim: bool) -> list[Path]:
@@ -269,11 +268,3 @@ class NorthFinderSystem:
         return (float(self.rig.params.azimuth_deg) + boresight) % 360.0
 
 
-def init_context(domain_id: int | None = None) -> Context:
-    """A fresh initialised rclpy Context (optionally on a given domain)."""
-    context = Context()
-    if domain_id is None:
-        rclpy.init(context=context)
-    else:
-        rclpy.init(context=context, domain_id=domain_id)
-    return context
