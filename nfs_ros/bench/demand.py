@@ -153,6 +153,9 @@ class _Driver:
             self.visit(p.angle, p.dwell, p.role, move=True)
         while True:
             here = self.open[-1].angle
+            reason = self.planner.stop(self.so_far(), self.budget - self.now, force=True)
+            if reason:
+                return reason
             leg = self.planner.next_leg(
                 self.so_far(), here, self.budget - self.now, self.move_cost
             )

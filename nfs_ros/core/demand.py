@@ -228,18 +228,20 @@ class DemandPlanner:
 
     # -- the look within a dwell ---------------------------------------------------------------
 
-    def stop(self, dwells: Sequence[Dwell], remaining: float) -> str:
+    def stop(self, dwells: Sequence[Dwell], remaining: float, *, force: bool = False) -> str:
         """A STOP_* reason to end the fix now, or '' to go on measuring.
 
         The heading is solved again only when due (:meth:`_schedule`): at the time the last look
-        predicts the target to be met at, and at least every LOOK_MAX_GAP s of measuring.
+        predicts the target to be met at, and at least every LOOK_MAX_GAP s of measuring; and
+        when ``force``d (the driver does at the end of every leg, before a move).
 
         Args:
             dwells: every dwell so far, the open one's snapshot last.
             remaining: s of budget left.
+            force: look now.
         """
         measured = sum(d.duration for d in dwells)
-        if measured >= self._next_look:
+        if force or measured >= self._next_look:
             prediction = predict(dwells, self.latitude, self.errors)
             if prediction is not None:
                 self.prediction = prediction

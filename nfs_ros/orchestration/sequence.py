@@ -39,6 +39,7 @@ WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request wai
 #: (a 1 Hz GNSS topic is discovered and delivers within it); later, no NavSatFix: no latitude
 NAVSAT_GRACE = 3.0
 HOME_TOLERANCE = 1e-9  # rad: already home, no move
+MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a new dwell on demand holds before it may end
 
 
 class Log(Protocol):
@@ -286,11 +287,22 @@ class FixSequence:
                 move_cost = max(move_cost, self.clock() - began - position.dwell)
             stops += 1
             measured += position.dwell
+        # a stop only once the dwell under way holds min_dwell (else the segmenter drops it)
+        least = config.min_dwell + MIN_DWELL_MARGIN
+
+        def until() -> str:
+            with run.lock:
+                fresh = run.segmenter.open_dwell_duration - standing < least
+            return "" if fresh and not leg.extend else planner.stop(dwells_so_far(), remaining())
+
         while not reason:
             here = self.turntable.angle()
             here = coarse[-1].angle if here is None else here
             with run.lock:
                 standing = run.segmenter.open_dwell_duration
+            reason = planner.stop(dwells_so_far(), remaining(), force=True)  # before a move
+            if reason:
+                break
             leg = planner.next_leg(dwells_so_far(), here, remaining(), move_cost)
             if leg.dwell <= 0.0:
                 reason = STOP_MAX_TIME
@@ -303,8 +315,7 @@ class FixSequence:
             began = self.clock()
             reason = await self._dwell_at(
                 run, position, stops - 1, stops, progress, feedback, cancelled,
-                sigma=sigma_deg, until=lambda: planner.stop(dwells_so_far(), remaining()),
-                extend=leg.extend,
+                sigma=sigma_deg, until=until, extend=leg.extend,
             )  # fmt: skip
             with run.lock:
                 got = run.segmenter.open_dwell_duration - standing

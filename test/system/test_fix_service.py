@@ -163,6 +163,42 @@ def test_adaptive_fix_replays_exactly(harness: Harness) -> None:
     assert again.fix.variance == pytest.approx(fix.variance, rel=1e-9)
 
 
+def test_a_fix_on_demand_reports_its_sigma_stops_at_the_target_and_replays(
+    harness: Harness,
+) -> None:
+    """Through the action: feedback with the predicted sigma, the result says the target ended
+    it, and its bag replays to the same fix (dwells cut where the live fix stopped)."""
+    from nfs_interfaces.action import FindNorth
+    from rclpy.action import ActionClient
+    from system_harness import wait_future
+
+    from nfs_ros.bag.replay import replay
+
+    client = ActionClient(harness.client, FindNorth, "find_north")
+    assert client.wait_for_server(timeout_sec=10.0)
+    feedback: list[Any] = []
+    goal = wait_future(
+        client.send_goal_async(
+            FindNorth.Goal(target_sigma_deg=2.0, max_time=300.0),
+            feedback_callback=lambda m: feedback.append(m.feedback),
+        ),
+        10.0,
+    )
+    assert goal.accepted
+    result = wait_future(goal.get_result_async(), 120.0).result
+    assert result.success, result.message
+    assert result.stop_reason == "target", result.message
+    assert result.fix.scheme == "adaptive"
+    assert math.degrees(math.sqrt(result.fix.variance)) <= 2.0
+    sigmas = [f.predicted_sigma_deg for f in feedback if math.isfinite(f.predicted_sigma_deg)]
+    assert sigmas and min(sigmas) < 2.0 * 1.5  # the feedback followed the sigma down
+    error = angle_error_deg(math.degrees(result.fix.azimuth), harness.truth_deg)
+    assert abs(error) < 4.0 * math.degrees(math.sqrt(result.fix.variance))
+    again = replay(result.message.rsplit("; bag ", 1)[1])
+    assert again.azimuth == pytest.approx(result.fix.azimuth, abs=1e-9)
+    assert again.fix.variance == pytest.approx(result.fix.variance, rel=1e-9)
+
+
 def test_plan_shorter_than_min_dwell_is_refused(harness: Harness) -> None:
     answer = harness.call_find_north(scheme="adaptive", dwell_time=2.0)
     assert not answer.success
