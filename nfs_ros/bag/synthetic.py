@@ -31,8 +31,8 @@ from nfs_ros.bag.typestore import (
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve
 from nfs_ros.core.schemes import plan
-from nfs_ros.core.types import Fix
-from nfs_ros.core.units import azimuth_to_yaw_enu, wrap_2pi
+from nfs_ros.core.types import Fix, vehicle_azimuths
+from nfs_ros.core.units import azimuth_to_yaw_enu
 from nfs_ros.sim.physics import (
     DEFAULT_TURNTABLE,
     LEVEL,
@@ -386,7 +386,7 @@ def _latched_qos() -> Any:
 
 def _north_fix(ts: Any, fix: Fix, params: OrchestratorConfig, stamp_ns: int) -> bytes:
     t = ts.types
-    azimuth = float(wrap_2pi(fix.azimuth + math.radians(params.boresight_offset_deg)))
+    azimuth = vehicle_azimuths(fix, math.radians(params.boresight_offset_deg))[0]
     msg = t[NORTH_FIX_TYPE](
         header=t["std_msgs/msg/Header"](_stamp(ts, stamp_ns), "base_link"),
         azimuth=azimuth,

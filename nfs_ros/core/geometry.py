@@ -38,7 +38,9 @@ def tilt_of(up_xy: Array) -> tuple[Array, Array]:
     return np.arctan2(y, z), -np.arcsin(np.clip(x, -1.0, 1.0))
 
 
-def axis_in_level(theta: Array, base_roll: Array, base_pitch: Array) -> Array:
+def axis_in_level(
+    theta: Array | float, base_roll: Array | float, base_pitch: Array | float
+) -> Array:
     """The sensitive axis at turntable angle θ in the yawed level frame (…, 3).
 
     That frame has x along the horizontal projection of the base x axis, y to its left, z up:
@@ -50,6 +52,19 @@ def axis_in_level(theta: Array, base_roll: Array, base_pitch: Array) -> Array:
     ct, st = np.cos(th), np.sin(th)
     cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
     return np.stack([cp * ct + sp * sr * st, cr * st, -sp * ct + cp * sr * st], axis=-1)
+
+
+def vehicle_azimuth(
+    gamma0: Array | float, boresight: Array | float, base_roll: Array | float,
+    base_pitch: Array | float,
+) -> Array:
+    """Azimuth of the vehicle axis (rad, [0, 2π)): the base x axis turned by the boresight
+    about the base normal (clockwise seen from above, as azimuths turn), then projected on the
+    horizontal (ZYX yaw). On a level base it is γ0 + boresight; on a tilted one the turn about
+    the tilted normal is not a turn of the horizontal projection by the same angle."""
+    q = axis_in_level(-np.asarray(boresight, dtype=float), base_roll, base_pitch)
+    az = np.asarray(gamma0, dtype=float) - np.arctan2(q[..., 1], q[..., 0])
+    return np.asarray(np.mod(az, 2 * np.pi))
 
 
 @dataclass(frozen=True)

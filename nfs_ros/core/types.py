@@ -6,6 +6,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from nfs_ros.core.geometry import vehicle_azimuth
 from nfs_ros.core.units import (
     deg_per_h_per_sqrt_h_to_rad_per_s_per_sqrt_s,
     deg_per_h_to_rad_per_s,
@@ -197,16 +198,19 @@ class Fix:
 
 
 def vehicle_azimuths(fix: Fix, boresight_offset: float) -> tuple[float, float]:
-    """The vehicle axis's azimuth and mirror solution (CONTRACT.md §1: γ0 + boresight_offset).
+    """The vehicle axis's azimuth and mirror solution (CONTRACT.md §1: γ0 + boresight_offset
+    on a level base; exact in 3-D, the boresight a turn about the base normal of the fix,
+    core.geometry.vehicle_azimuth).
 
     Returns:
         (azimuth in [0, 2π), the alternative when the fix is ambiguous else NaN), rad.
     """
-    from nfs_ros.core.units import wrap_2pi
+    def turned(gamma0: float) -> float:
+        return float(vehicle_azimuth(gamma0, boresight_offset, fix.base_roll, fix.base_pitch))
 
-    azimuth = float(wrap_2pi(fix.azimuth + boresight_offset))
+    azimuth = turned(fix.azimuth)
     alternative = (
-        float(wrap_2pi(fix.azimuth_alternative + boresight_offset))
+        turned(fix.azimuth_alternative)
         if fix.ambiguous and math.isfinite(fix.azimuth_alternative)
         else math.nan
     )

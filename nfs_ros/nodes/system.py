@@ -260,11 +260,12 @@ class NorthFinderSystem:
 
     @property
     def truth_azimuth_deg(self) -> float:
-        """The simulated γ0 plus the orchestrator's boresight: what the fix should say."""
+        """The simulated vehicle axis's azimuth (γ0 turned by the orchestrator's boresight
+        about the simulated base normal): what the fix should say."""
         if self.rig is None:
             return math.nan
         config = self.orchestrator.config if self.orchestrator is not None else None
         boresight = float(config.boresight_offset_deg) if config is not None else 0.0
-        return (float(self.rig.params.azimuth_deg) + boresight) % 360.0
+        return math.degrees(float(self.rig.world.rig.vehicle_azimuth(math.radians(boresight))))
 
 

@@ -141,6 +141,13 @@ class Rig:
         v = frames.rot_y(v, _col(self.base.pitch))
         return frames.rot_z(v, frames.enu_yaw(_col(self.heading)))
 
+    def vehicle_azimuth(self, boresight: ArrayLike) -> Array:
+        """Azimuth of a vehicle axis mounted ``boresight`` (rad, clockwise seen from above)
+        from the base x axis, turned about the base normal: the truth of a fix's heading."""
+        v = frames.rot_z(frames.vec(1.0, 0.0, 0.0), -np.asarray(boresight, dtype=float))
+        v = frames.rot_y(frames.rot_x(v, _col(self.base.roll)), _col(self.base.pitch))
+        return frames.azimuth_of(frames.rot_z(v, frames.enu_yaw(_col(self.heading))))
+
     def earth_rate(self, theta: ArrayLike, eps: ArrayLike = 0.0) -> Array:
         """Earth rate along the sensitive axis, rad/s."""
         return frames.dot(self.axis_world(theta, eps), frames.earth_rate_enu(_col(self.latitude)))
