@@ -95,8 +95,11 @@ def flicker_bank(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Gauss–Markov bank approximating flicker noise of bias instability B (rad/s).
 
-    Correlation times are log-spaced with ``per_decade`` per decade; each process has variance
-    σ_k² = B²·Δ/π with Δ = ln(τ_{k+1}/τ_k), which makes the summed spectrum ≈ B²/(2πf).
+    Correlation times are log-spaced, at least ``per_decade`` per decade; each process has
+    variance σ_k² = B²·Δ/π with Δ = ln(τ_{k+1}/τ_k) the spacing the taus actually have (the
+    count is rounded up, so Δ ≤ ln 10 / per_decade). A process's one-sided PSD is
+    4σ²τ/(1 + (2πfτ)²); σ²/Δ per unit of ln τ sums to (σ²/Δ)/f, so the bank's one-sided PSD is
+    B²/(πf) (two-sided B²/(2πf)) and its Allan floor √(2 ln 2/π)·B (IEEE Std 952).
 
     Returns:
         (taus, sigmas) in s and rad/s; empty arrays when B = 0.
@@ -105,7 +108,7 @@ def flicker_bank(
         return np.zeros(0), np.zeros(0)
     count = math.ceil(per_decade * math.log10(tau_max / tau_min)) + 1
     taus = np.logspace(math.log10(tau_min), math.log10(tau_max), count)
-    delta = math.log(10.0) / per_decade
+    delta = math.log(tau_max / tau_min) / (count - 1)
     sigmas = np.full(count, bias_instability * math.sqrt(delta / math.pi))
     return taus, sigmas
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from nfs_ros.core.accumulator import DwellAccumulator
-from nfs_ros.core.model import FLICKER_ALLAN_FACTOR, bias_mean_covariance
+from nfs_ros.core.model import FLICKER_ALLAN_FACTOR, bias_mean_covariance, flicker_bank
 from nfs_ros.sim.physics import GyroSimConfig, simulate_static_gyro
 
 
@@ -35,15 +35,26 @@ def test_white_noise_level_and_accumulator() -> None:
 
 
 def test_flicker_bank_allan_floor_and_rrw_slope() -> None:
+    """Mid-band, the bank's Allan deviation is IEEE 952's flicker floor √(2 ln 2/π)·B to 1 %
+    (a bank 5 % too strong, as the nominal spacing ln 10/3 gave, over-counts every long dwell)."""
     b = 1e-7
-    for tau in (3.0, 30.0, 300.0, 3000.0):
+    for tau in (10.0, 30.0, 300.0, 1000.0):
         c = bias_mean_covariance([0.0, tau], [tau, 2 * tau], b)
         adev = math.sqrt(0.5 * (c[0, 0] + c[1, 1] - 2 * c[0, 1]))
-        assert adev == pytest.approx(FLICKER_ALLAN_FACTOR * b, rel=0.08)
+        assert adev == pytest.approx(FLICKER_ALLAN_FACTOR * b, rel=0.01)
     k = 1e-9
     c = bias_mean_covariance([0.0, 50.0], [50.0, 100.0], 0.0, k)
     assert math.sqrt(0.5 * (c[0, 0] + c[1, 1] - 2 * c[0, 1])) == pytest.approx(
         k * math.sqrt(50.0 / 3.0), rel=1e-9)
+
+
+def test_flicker_bank_spectrum_is_one_over_f() -> None:
+    """The bank's summed Gauss–Markov spectrum 4σ²τ/(1 + (2πfτ)²) is B²/(πf) mid-band, 1 %."""
+    b = 2e-7
+    taus, sigmas = flicker_bank(b)
+    for f in (3e-4, 1e-3, 1e-2):
+        psd = np.sum(4.0 * sigmas**2 * taus / (1.0 + (2 * math.pi * f * taus) ** 2))
+        assert psd == pytest.approx(b * b / (math.pi * f), rel=0.01)
 
 
 @pytest.mark.parametrize("n", [2, 31, 32, 33, 100, 1000, 4097])
