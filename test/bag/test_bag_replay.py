@@ -197,7 +197,7 @@ def _cut(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst)
     mcap = next(dst.glob("*.mcap"))
     with mcap.open("r+b") as f:
-        f.truncate(mcap.stat().st_size * 2 // 3)
+        f.truncate(mcap.stat().st_size * 3 // 4)  # the tail lost; enough dwells remain
     return dst
 
 
