@@ -25,6 +25,11 @@ def test_default_timeout_follows_the_plan() -> None:
     assert long - short == pytest.approx(4 * 598.0)
     capped = default_timeout({"max_fix_time": 100.0, "rotate_timeout": 5.0}, "", 600.0)
     assert capped == pytest.approx(100.0 + 5.0 + TIMEOUT_MARGIN)
+    # a fix on demand: its budget (the request's max_time, else the parameters'), then home
+    asked = default_timeout({"rotate_timeout": 5.0}, "", 0.0, 0.3, 120.0)
+    assert asked == pytest.approx(120.0 + 5.0 + TIMEOUT_MARGIN)
+    param = default_timeout({"rotate_timeout": 5.0, "target_sigma_deg": 0.3}, "", 0.0)
+    assert param == pytest.approx(3600.0 + 5.0 + TIMEOUT_MARGIN)
 
 
 def ended(process: Process) -> Finished:
