@@ -5,7 +5,8 @@ and 1 for little endian. Alignment is relative to the end of that header, 8 byte
 Every message starts with std_msgs/Header: stamp.sec (int32), stamp.nanosec (uint32), frame_id
 (uint32 length including the NUL, then the bytes). Imu fields after the header are at fixed
 offsets from the 8-aligned end of frame_id, so a batch of messages is decoded with numpy gathers,
-one group per frame_id length. JointState and NavSatFix (low rate) are decoded one by one.
+one group per frame_id length. JointStates too, per group of messages whose joint names are the
+same bytes as the group's first (decoded in full); NavSatFix (1 Hz) is decoded one by one.
 """
 
 from __future__ import annotations
@@ -143,12 +144,21 @@ def decode_joint_state(
     Raises:
         BagError: invalid CDR, no position, or several joints and none named ``joint_name``.
     """
+    stamp, position, _ = _joint_state(buf, start, end, topic, index, joint_name)
+    return stamp, position
+
+
+def _joint_state(
+    buf: bytes, start: int, end: int, topic: str, index: int, joint_name: str | None
+) -> tuple[float, float, tuple[int, int, int, int]]:
+    """decode_joint_state, and the layout (offsets from the body): where the names begin, the
+    positions begin, the position read is and the positions end."""
     try:
         fmt = _ENDIAN[buf[start + 1]]
         body = start + 4
         sec, nsec, name_len = struct.unpack_from(f"{fmt}iII", buf, body)
-        p = 12 + name_len
-        count, p = _seq_header(buf, body, p, end, fmt)
+        names_at = 12 + name_len
+        count, p = _seq_header(buf, body, names_at, end, fmt)
         names: list[bytes] = []
         for _ in range(count):
             p = int(_align(p, 4))
@@ -173,7 +183,56 @@ def decode_joint_state(
         (position,) = struct.unpack_from(f"{fmt}d", buf, body + p + 8 * which)
     except (KeyError, IndexError, struct.error) as exc:
         raise _invalid("JointState", topic, index) from exc
-    return sec + nsec * 1e-9, position
+    return sec + nsec * 1e-9, position, (names_at, p, p + 8 * which, p + 8 * count)
+
+
+def decode_joint_states(
+    buf: bytes,
+    starts: NDArray[np.int64],
+    ends: NDArray[np.int64],
+    topic: str,
+    first_index: int,
+    joint_name: str | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(stamps s, positions) of a batch of JointStates: :func:`decode_joint_state` of each.
+
+    Messages laid out as their group's first one (same frame_id length; joint names, position
+    count and padding the same bytes) are read with gathers; the others one by one.
+
+    Raises:
+        BagError: as decode_joint_state.
+    """
+    n = starts.size
+    stamps, positions = np.empty(n), np.empty(n)
+    try:
+        stamp, after_name, endian = header_stamps(buf, starts, ends, "JointState", topic)
+    except BagError:  # the one-by-one decoder says which message and why
+        stamp, after_name, endian = np.empty(n), np.full(n, -1, dtype=np.int64), "<"
+    arr = np.frombuffer(buf, dtype=np.uint8)
+    alone = np.zeros(n, dtype=bool)
+    for length in np.unique(after_name).tolist():
+        group = np.flatnonzero(after_name == length)
+        if length < 0:
+            alone[group] = True
+            continue
+        head = int(group[0])
+        start = int(starts[head])
+        stamps[head], positions[head], (names_at, values_at, value_at, values_end) = _joint_state(
+            buf, start, int(ends[head]), topic, first_index + head, joint_name
+        )
+        same = ends[group] - starts[group] >= 4 + values_end
+        layout = _gather(arr, starts[group[same]] + 4 + names_at, values_at - names_at)
+        same[same] = np.all(layout == arr[start + 4 + names_at : start + 4 + values_at], axis=1)
+        fast = group[same]
+        stamps[fast] = stamp[fast]
+        value = _gather(arr, starts[fast] + 4 + value_at, 8)
+        positions[fast] = value.view(f"{endian}f8").ravel()
+        alone[group[~same]] = True
+    for i in np.flatnonzero(alone).tolist():
+        stamps[i], positions[i] = decode_joint_state(
+            buf, int(starts[i]), int(ends[i]), topic, first_index + i, joint_name
+        )
+    return stamps, positions
 
 
 def decode_navsat_latitude(buf: bytes, start: int, end: int, topic: str, index: int) -> float:

@@ -246,6 +246,8 @@ def check_bags(
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    import nfs_ros.bag.replay  # noqa: F401  (imported once, before the fork: not per worker)
+
     work = functools.partial(check_bag, **options)  # type: ignore[arg-type]
     context = multiprocessing.get_context("fork")  # the workers inherit the imports
     with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:

@@ -16,6 +16,7 @@ both match ``gyro/rate``; two matches are an error, not a guess.
 
 from __future__ import annotations
 
+import functools
 import sqlite3
 from collections import defaultdict
 from collections.abc import Collection, Iterator
@@ -26,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from nfs_ros.bag.cdr import decode_imu, decode_joint_state, decode_navsat_latitude
+from nfs_ros.bag.cdr import decode_imu, decode_joint_states, decode_navsat_latitude
 from nfs_ros.bag.mcap_file import Batch, Channel, FileState, read_batches
 from nfs_ros.bag.provenance import METADATA_RECORD, Provenance, parse
 from nfs_ros.bag.typestore import IMU_TYPE, JOINT_STATE_TYPE, NAV_SAT_FIX_TYPE, NORTH_FIX_TYPE
@@ -177,7 +178,9 @@ def bag_files(path: Path) -> BagFiles:
         import yaml
 
         try:
-            info = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+            loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml: 10x faster
+            text = meta.read_text(encoding="utf-8")
+            info = yaml.load(text, Loader=loader)["rosbag2_bagfile_information"]
             storage = str(info["storage_identifier"])
             files = [path / str(f) for f in info["relative_file_paths"]]
             custom = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
@@ -201,9 +204,14 @@ def bag_files(path: Path) -> BagFiles:
 
 
 def _qos_of(channel: Channel) -> tuple[Qos, ...]:
+    return _parse_qos(channel.metadata.get("offered_qos_profiles", ""))
+
+
+@functools.lru_cache(maxsize=64)
+def _parse_qos(text: str) -> tuple[Qos, ...]:
+    """rosbags' parser of the QoS text (slow YAML; the same few texts recur in every bag)."""
     from rosbags.rosbag2.metadata import parse_qos
 
-    text = channel.metadata.get("offered_qos_profiles", "")
     try:
         return tuple(parse_qos(text)) if text else ()
     except Exception:  # a foreign recorder's odd QoS text is not fatal
@@ -357,12 +365,10 @@ def read_bag(
                 quat=fields.orientation,
             )
         elif ch.msgtype == JOINT_STATE_TYPE:
-            decoded = [
-                decode_joint_state(batch.buf, int(s), int(e), ch.topic, first + i, joint_name)
-                for i, (s, e) in enumerate(zip(batch.starts, batch.ends, strict=True))
-            ]
-            pairs = np.asarray(decoded, dtype=np.float64).reshape(-1, 2)
-            joints[key].add(stamp=pairs[:, 0], log=batch.log_times, position=pairs[:, 1])
+            stamp, position = decode_joint_states(
+                batch.buf, batch.starts, batch.ends, ch.topic, first, joint_name
+            )
+            joints[key].add(stamp=stamp, log=batch.log_times, position=position)
         elif ch.msgtype == NAV_SAT_FIX_TYPE:
             lat = [
                 decode_navsat_latitude(batch.buf, int(s), int(e), ch.topic, first + i)

@@ -383,15 +383,30 @@ class DwellSegmenter:
         if not keep.any():
             return
         segments, tolerance = self._segments, self.tolerance
-        current = segments[-1] if segments and not segments[-1].closed else None
+        # A segment closed shorter than this can never be a dwell (a dwell's duration is at
+        # most twice its samples' span) nor worth a word: it is dropped, and its samples with
+        # it. The joint states of a move are such segments: one each, mostly never built.
+        shortest = self.min_dwell / 2.5
+        opened = segments[-1] if segments and not segments[-1].closed else None
+        start = end = current = math.nan  # the open segment, while not built (opened None)
+        if opened is not None:
+            start, end, current = opened.t_start, opened.t_end, opened.angle
         for ti, ai in zip(ts[keep].tolist(), angles[keep].tolist(), strict=True):
-            if current is not None and abs(ai - current.angle) <= tolerance:
-                current.t_end = ti
+            if abs(ai - current) <= tolerance:
+                end = ti
                 continue
-            if current is not None:
-                current.closed = True
-            current = _Segment(ti, ai, self.settle_time, self.settle_from_data)
-            segments.append(current)
+            if end - start >= shortest:  # NaN (no open segment) compares false
+                if opened is None:
+                    opened = _Segment(start, current, self.settle_time, self.settle_from_data)
+                    segments.append(opened)
+                opened.t_end, opened.closed = end, True
+            elif opened is not None:
+                segments.pop()
+            opened, start, end, current = None, ti, ti, ai
+        if opened is None:
+            opened = _Segment(start, current, self.settle_time, self.settle_from_data)
+            segments.append(opened)
+        opened.t_end = end
         self._latest_joint = float(ts[keep][-1])
         self._drain_pending()
         self._finalize_ready()

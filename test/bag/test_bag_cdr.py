@@ -7,7 +7,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from nfs_ros.bag.cdr import decode_imu, decode_joint_state, decode_navsat_latitude, encode_imu
+from nfs_ros.bag.cdr import (
+    decode_imu,
+    decode_joint_state,
+    decode_joint_states,
+    decode_navsat_latitude,
+    encode_imu,
+)
 from nfs_ros.bag.typestore import IMU_TYPE, JOINT_STATE_TYPE, NAV_SAT_FIX_TYPE, nfs_typestore
 from nfs_ros.errors import BagError
 
@@ -90,6 +96,34 @@ def test_joint_state_matches_rosbags(frame: str, names: list[str]) -> None:
     expected = positions[names.index("nfs_turntable_joint")] if len(names) > 1 else positions[0]
     assert stamp == 12 + 500e-9
     assert position == expected
+
+
+def test_a_batch_of_joint_states_is_rosbags_message_by_message() -> None:
+    """Layouts mixed in one batch (frame ids, joint lists, the turntable second of three):
+    the vectorised decoder gives what rosbags deserializes, message by message."""
+    rng = np.random.default_rng(4)
+    layouts = [("f", ["nfs_turntable_joint"]), ("frame_x", ["nfs_turntable_joint"]),
+               ("f", ["x", "nfs_turntable_joint", "yz"]), ("f", ["other"])]  # fmt: skip
+    raws, want = [], []
+    for i in range(60):
+        frame, names = layouts[int(rng.integers(0, len(layouts)))] if i > 3 else layouts[i]
+        positions = rng.standard_normal(len(names))
+        msg = T[JOINT_STATE_TYPE](
+            _header(frame, 100 + i, 7 * i), names, positions, np.array([]), np.array([])
+        )
+        raws.append(bytes(TS.serialize_cdr(msg, JOINT_STATE_TYPE)))
+        which = names.index("nfs_turntable_joint") if len(names) > 1 else 0
+        want.append((100 + i + 7 * i * 1e-9, positions[which]))
+    ends = np.cumsum([len(r) for r in raws])
+    starts = ends - [len(r) for r in raws]
+    stamps, positions = decode_joint_states(
+        b"".join(raws), starts, ends, "/j", 0, "nfs_turntable_joint"
+    )
+    assert list(zip(stamps.tolist(), positions.tolist(), strict=True)) == want
+    cut = ends.copy()
+    cut[7] = starts[7] + 24  # message 7 ends inside its joint names
+    with pytest.raises(BagError, match="message 7 on /j"):  # a bad one is still named
+        decode_joint_states(b"".join(raws), starts, cut, "/j", 0, "nfs_turntable_joint")
 
 
 def test_joint_state_without_position_or_matching_joint_is_refused() -> None:
