@@ -33,9 +33,13 @@ from nfs_ros.bench.processes import (
     wait_until,
     write_params,
 )
+from nfs_ros.cli.find_north import DEFAULT_WAIT
 
 #: s a client may wait after Ctrl-C or after its server died (the issue's target).
 CLIENT_LIMIT = 5.0
+#: find-north's default --wait: a client started with no server says so after this (plus its
+#: interpreter's start-up)
+FRESH_WAIT = DEFAULT_WAIT
 #: s a refusal may take (a refused request must not wait for anything).
 REFUSAL_LIMIT = 30.0
 #: s a fix of the fast simulated system may take before the case counts as jammed.
@@ -52,6 +56,9 @@ class Case:
     handled: bool
     detail: str
     waited: float | None = None  # s from the fault (Ctrl-C, death) to the client's end
+    #: the client started after the fault: its time is its start-up plus --wait (no server
+    #: appears), not a wait on a server that went away, so CLIENT_LIMIT is not its target
+    fresh: bool = False
 
 
 class Matrix:
@@ -72,13 +79,16 @@ class Matrix:
         return case
 
     def summary(self) -> dict[str, Any]:
-        waits = [c.waited for c in self.cases if c.waited is not None]
+        waits = [c.waited for c in self.cases if c.waited is not None and not c.fresh]
+        fresh = [c.waited for c in self.cases if c.waited is not None and c.fresh]
         return {
             "tried": len(self.cases),
             "handled": sum(c.handled for c in self.cases),
             "failed": sum(not c.handled for c in self.cases),
             "max_client_wait_s": max(waits) if waits else None,
             "client_limit_s": CLIENT_LIMIT,
+            "max_fresh_client_s": max(fresh) if fresh else None,
+            "fresh_client_wait_s": FRESH_WAIT,
             "failed_cases": [
                 f"{c.group}/{c.name}: {c.detail}" for c in self.cases if not c.handled
             ],
@@ -118,7 +128,9 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"\ncases tried {summary['tried']}, handled {summary['handled']}, failed "
             f"{summary['failed']}; longest client wait after a fault "
-            f"{summary['max_client_wait_s'] or 0:.2f} s (target {CLIENT_LIMIT:.0f} s)"
+            f"{summary['max_client_wait_s'] or 0:.2f} s (target {CLIENT_LIMIT:.0f} s); a client "
+            f"started after its server died: {summary['max_fresh_client_s'] or 0:.2f} s "
+            f"(--wait {FRESH_WAIT:g} s + start-up)"
         )
     return 0 if summary["failed"] == 0 else 1
 
@@ -196,9 +208,16 @@ class FaultBench:
         return wait_until(lambda: self.observer.last_state() in ("idle", "done", "failed"), limit)
 
     def add(
-        self, group: str, name: str, handled: bool, detail: str, waited: float | None = None
+        self,
+        group: str,
+        name: str,
+        handled: bool,
+        detail: str,
+        waited: float | None = None,
+        *,
+        fresh: bool = False,
     ) -> Case:
-        return self.matrix.add(Case(group, name, handled, detail, waited))
+        return self.matrix.add(Case(group, name, handled, detail, waited, fresh))
 
     def serves_next(self, group: str, after: str) -> bool:
         """The system answers a normal request with a fix (after ``after``)."""
@@ -517,7 +536,7 @@ class FaultBench:
         else:
             ok, detail = refused(finished)
             self.add(group, "client just after its server was SIGKILLed", ok, detail,
-                     finished.waited)  # fmt: skip
+                     finished.waited, fresh=True)  # fmt: skip
         self.bringup = None
 
     # -- start-up ---------------------------------------------------------------------------

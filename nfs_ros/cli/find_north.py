@@ -29,6 +29,9 @@ from typing import Any
 from nfs_ros.errors import ConfigError, FixAbortedError, NfsError
 from nfs_ros.nodes.context import DEFAULT_NAMESPACE
 
+#: s a client waits for the server to appear (DDS discovery, a bringup still starting)
+DEFAULT_WAIT = 5.0
+
 #: s without a status message (published at 2 Hz and at every change) that means the server is
 #: gone; 2.5 s leaves room for a loaded machine (stalls of 1.2 s were seen) within 5 s.
 SERVER_SILENCE = 2.5
@@ -75,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="s to wait for the fix (default: the request's plan at its worst case + 30 s)",
     )
     parser.add_argument(
-        "--wait", type=float, default=5.0, help="s to wait for the server to appear"
+        "--wait", type=float, default=DEFAULT_WAIT, help="s to wait for the server to appear"
     )
 
 
