@@ -5,11 +5,14 @@ the parameters recorded in the bag, unless overridden) must give the recorded az
 recorded variance term (``variance``, ``variance_noise``, ...) to a relative tolerance (1e-9):
 
 - azimuth: ``|Δ wrapped to ±π| <= tol * max(1 rad, |azimuth|)``;
-- variance terms: ``|Δ| <= tol * max(|recorded|, |replayed|, recorded total variance)``. The
-  floor matters for terms far below the total: ``variance_scale_factor`` of a balanced scheme is
-  a dot product that cancels to ~1e-9 of the total, so the last-bit differences between live
-  and replay summation (samples added one by one or in batches) change it by ~1e-4 of itself
-  while they change the total by ~1e-16.
+- each variance term against itself: ``|Δ| <= tol * max(|recorded|, |replayed|)``.
+
+Live and replay feed the same code the same samples (in batches of whatever size: the sums do
+not depend on it, core/accumulator.py), so a bag replays to its live fix bit for bit on the
+same build. The tolerance is for another build (numpy, BLAS, CPU) than the one that recorded:
+the terms' sensitivities are analytic (core.model.rate_sensitivities), so even a term far below
+the total (``variance_scale_factor`` of a balanced scheme, ~1e-9 of it) moves by ~1e-12 of
+itself when its inputs move by an ulp.
 
 A bag that cannot be read or replayed, or that recorded no NorthFix, fails the gate too.
 """
@@ -180,7 +183,7 @@ def check_bag(
         if replayed is None:
             missing.append(name)
             continue
-        relative = _relative(value, replayed, abs(recorded.variance))
+        relative = _relative(value, replayed)
         differences[name] = Difference(value, replayed, relative)
     bad = [k for k, d in differences.items() if not d.within(tolerance)]
     message = ""

@@ -102,6 +102,7 @@ def bench_ingestion(duration: float, rate_hz: int = 1000) -> dict[str, Any]:
                 *_python(), "-m", "nfs_ros.nodes.orchestrator", "--ros-args",
                 "-r", "__ns:=/nfs", "-p", f"bag_dir:={tmp}", "-p", "settle_time:=2.0",
                 "-p", "scheme:=four_position", "-p", f"gyro.expected_rate_hz:={rate_hz}.0",
+                "-p", "latitude_deg:=45.0",  # the sim bringup publishes no NavSatFix
             ],
             env=dict(env, ROS_DOMAIN_ID=str(domain)),
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,

@@ -16,8 +16,8 @@ One estimator serves every scheme; the scheme only decides where the turntable s
    log-posterior of γ (flat prior, bias and drift integrated out), so the gyro-noise variance is
    the posterior's second moment about the estimate, computed on the grid: honest where the
    likelihood is not Gaussian (near the axis of a two-position fix, poor geometry, near a pole).
-4. The other sources through the estimator's first-order sensitivities (implicit-function
-   derivatives by central differences): scale factor, encoder angles, latitude, the base normal
+4. The other sources through the estimator's first-order sensitivities (analytic derivatives
+   of the model, model.rate_sensitivities): scale factor, encoder angles, latitude, the base normal
    (per-position inclinometer error and bias prior, through the covariance of step 1),
    inclinometer scale factor and misalignment; the encoder zero 1:1.
 
@@ -39,16 +39,16 @@ do not fit the Earth-rate model (RSS beyond the χ² quantile of MISFIT_P).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache, partial
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from nfs_ros.core.allan import chi2_ppf
-from nfs_ros.core.geometry import BaseNormal, estimate_base_normal, rotate_xy, tilt_of
-from nfs_ros.core.model import bias_mean_covariance, rate_coefficients
+from nfs_ros.core.geometry import BaseNormal, estimate_base_normal, tilt_of
+from nfs_ros.core.model import bias_mean_covariance, rate_coefficients, rate_sensitivities
 from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel, Fix
 from nfs_ros.core.units import EARTH_RATE, wrap_2pi, wrap_pi
 from nfs_ros.errors import EstimationError
@@ -77,9 +77,6 @@ _LOCAL_GRID = 201
 _LOCAL_HALF_WIDTH_SIGMAS = 10.0
 _NEWTON_STEPS = 8
 _MIN_VARIANCE = 1e-24
-
-_H_ANGLE = 1e-6
-_H_SCALE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -331,39 +328,36 @@ def _model(theta: Array, up_xy: Array, lat: Array, g: Array, scale: Array | floa
     return np.asarray(a * np.cos(g)[:, None] + b * np.sin(g)[:, None] + c)
 
 
-def _shifted(theta: Array, up_xy: Array, lat: Array, g: Array, v: Array, h: float) -> Array:
-    return _model(theta, up_xy + h * v, lat, g)
-
-
 def _source_columns(
     b: BatchInput, base: BaseNormal, g: Array, errors: ErrorModel
 ) -> dict[str, list[Array]]:
     """Each error source other than the gyro's own noise as columns in the space of the dwell
     means (R, n): the change of the model per 1σ of the source, at heading g. Their outer
-    products join the covariance of the dwell means, so the heading's posterior carries them."""
+    products join the covariance of the dwell means, so the heading's posterior carries them.
+    The sensitivities are analytic (model.rate_sensitivities): a source whose effect nearly
+    cancels over a balanced schedule keeps its digits."""
     th, up, lat = b.theta, base.up_xy, b.latitude
-    r, n = th.shape
+    n = th.shape[1]
+    d = rate_sensitivities(th, up, lat, g)
+    dtheta = d["theta"]  # each dwell's rate moves with its own θ_i only
 
-    def diff(f: Callable[[float], Array], h: float) -> Array:
-        return (f(h) - f(-h)) / (2 * h)
+    def along(v: Array) -> Array:  # the rate's change per unit step of the up vector along v
+        return np.asarray(np.einsum("rnk,rk->rn", d["up"], v))
 
-    dtheta = diff(lambda h: _model(th + h, up, lat, g), _H_ANGLE)  # each h_i moves with θ_i only
     vals, vecs = np.linalg.eigh(base.covariance)
     cols: dict[str, list[Array]] = {
         "scale_factor": [errors.scale_factor_sigma * _model(th, up, lat, g)],
-        "latitude": [errors.latitude_sigma * diff(lambda h: _model(th, up, lat + h, g), _H_ANGLE)],
+        "latitude": [errors.latitude_sigma * d["latitude"]],
         # the encoder zero turns the whole fixed body (inclinometer included): 1:1 in γ
-        "indexing": [errors.zero_sigma * diff(lambda h: _model(th, up, lat, g + h), _H_ANGLE)]
+        "indexing": [errors.zero_sigma * d["gamma0"]]
         + [errors.index_sigma * dtheta * (np.arange(n) == i) for i in range(n)],
         "tilt": [
-            errors.tilt_scale_sigma * diff(lambda h: _model(th, up * (1 + h), lat, g), _H_SCALE),
-            errors.tilt_misalignment_sigma
-            * diff(lambda h: _model(th, rotate_xy(up, np.full(r, h)), lat, g), _H_ANGLE),
+            errors.tilt_scale_sigma * along(up),
+            errors.tilt_misalignment_sigma * along(np.stack([-up[:, 1], up[:, 0]], axis=1)),
         ],
     }
     for k in range(2):  # principal axes of the base normal's covariance
-        v = vecs[:, :, k] * np.sqrt(np.maximum(vals[:, k], 0.0))[:, None]
-        cols["tilt"].append(diff(partial(_shifted, th, up, lat, g, v), 1e-3))
+        cols["tilt"].append(along(vecs[:, :, k] * np.sqrt(np.maximum(vals[:, k], 0.0))[:, None]))
     return cols
 
 

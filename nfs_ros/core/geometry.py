@@ -54,6 +54,33 @@ def axis_in_level(
     return np.stack([cp * ct + sp * sr * st, cr * st, -sp * ct + cp * sr * st], axis=-1)
 
 
+def axis_in_level_derivatives(
+    theta: Array | float, base_roll: Array | float, base_pitch: Array | float
+) -> tuple[Array, Array, Array]:
+    """∂q/∂θ, ∂q/∂r0, ∂q/∂p0 of :func:`axis_in_level` (each …, 3), analytic."""
+    th = np.asarray(theta, dtype=float)
+    r = np.asarray(base_roll, dtype=float)
+    p = np.asarray(base_pitch, dtype=float)
+    ct, st = np.cos(th), np.sin(th)
+    cr, sr, cp, sp = np.cos(r), np.sin(r), np.cos(p), np.sin(p)
+    zero = np.zeros(np.broadcast(th, r, p).shape)
+    d_theta = np.stack([-cp * st + sp * sr * ct, cr * ct, sp * st + cp * sr * ct], axis=-1)
+    d_roll = np.stack([sp * cr * st, -sr * st, cp * cr * st], axis=-1)
+    d_pitch = np.stack([-sp * ct + cp * sr * st, zero, -cp * ct - sp * sr * st], axis=-1)
+    return d_theta, d_roll, d_pitch
+
+
+def tilt_of_jacobian(up_xy: Array) -> Array:
+    """∂(roll, pitch)/∂(up_x, up_y) of :func:`tilt_of` (…, 2, 2), analytic."""
+    x, y = up_xy[..., 0], up_xy[..., 1]
+    z = np.sqrt(np.clip(1.0 - x * x - y * y, 1e-300, None))
+    out = np.zeros((*np.shape(x), 2, 2))
+    out[..., 0, 0] = x * y / (z * (y * y + z * z))
+    out[..., 0, 1] = 1.0 / z
+    out[..., 1, 0] = -1.0 / np.sqrt(np.clip(1.0 - x * x, 1e-300, None))
+    return out
+
+
 def vehicle_azimuth(
     gamma0: Array | float, boresight: Array | float, base_roll: Array | float,
     base_pitch: Array | float,

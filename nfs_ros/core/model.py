@@ -22,7 +22,12 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nfs_ros.core.geometry import axis_in_level
+from nfs_ros.core.geometry import (
+    axis_in_level,
+    axis_in_level_derivatives,
+    tilt_of,
+    tilt_of_jacobian,
+)
 from nfs_ros.core.units import EARTH_RATE
 
 FloatOrArray = float | NDArray[np.float64]
@@ -47,6 +52,44 @@ def rate_coefficients(
     phi = np.asarray(latitude, dtype=float)
     h = EARTH_RATE * np.cos(phi)
     return h * q[..., 0], h * q[..., 1], EARTH_RATE * np.sin(phi) * q[..., 2]
+
+
+def rate_sensitivities(
+    theta: NDArray[np.float64],
+    up_xy: NDArray[np.float64],
+    latitude: NDArray[np.float64],
+    gamma0: NDArray[np.float64],
+) -> dict[str, NDArray[np.float64]]:
+    """Analytic derivatives of the sensed Earth rate ω = a·cos γ0 + b·sin γ0 + c of R fixes'
+    dwells (θ: (R, n); base up vector (R, 2); φ, γ0: (R,)), each (R, n) unless noted:
+
+    - ``gamma0``, ``latitude``, ``theta`` (dwell i's rate by its own θ_i);
+    - ``up``: (R, n, 2), by the base up vector's horizontal components (through the base roll
+      and pitch, core.geometry.tilt_of).
+
+    Exact where central differences lose digits to cancellation (sources whose first-order
+    effect nearly vanishes for a balanced schedule).
+    """
+    roll, pitch = tilt_of(up_xy)
+    r, p = roll[:, None], pitch[:, None]
+    q = axis_in_level(theta, r, p)
+    d_theta, d_roll, d_pitch = axis_in_level_derivatives(theta, r, p)
+    phi = latitude[:, None]
+    cg, sg = np.cos(gamma0)[:, None], np.sin(gamma0)[:, None]
+    horizontal, vertical = EARTH_RATE * np.cos(phi), EARTH_RATE * np.sin(phi)
+
+    def rate_of(dq: NDArray[np.float64]) -> NDArray[np.float64]:
+        return horizontal * (dq[..., 0] * cg + dq[..., 1] * sg) + vertical * dq[..., 2]
+
+    jacobian = tilt_of_jacobian(up_xy)  # (R, 2 roll/pitch, 2 x/y)
+    by_roll, by_pitch = rate_of(d_roll), rate_of(d_pitch)
+    up = by_roll[..., None] * jacobian[:, None, 0] + by_pitch[..., None] * jacobian[:, None, 1]
+    return {
+        "gamma0": horizontal * (q[..., 1] * cg - q[..., 0] * sg),
+        "latitude": vertical * -(q[..., 0] * cg + q[..., 1] * sg) + horizontal * q[..., 2],
+        "theta": rate_of(d_theta),
+        "up": up,
+    }
 
 
 def sensed_earth_rate(

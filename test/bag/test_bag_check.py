@@ -73,9 +73,8 @@ def test_folder_gives_one_verdict_per_bag_and_fails(
     by_name = {Path(x["bag"]).name: x for x in lines}
     changed = by_name["c_noise_changed"]
     assert "variance_noise off by" in changed["message"] and "azimuth" not in changed["message"]
-    noise, total = (changed["differences"][k]["replayed"] for k in ("variance_noise", "variance"))
-    expected = 1e-7 * noise / max(total, noise)  # relative to the total variance at most
-    assert changed["differences"]["variance_noise"]["relative"] == pytest.approx(expected, 1e-3)
+    # every term against itself (not against the total): the 1e-7 put into it, as it is
+    assert changed["differences"]["variance_noise"]["relative"] == pytest.approx(1e-7, 1e-3)
     assert set(changed["differences"]) >= {"azimuth", "variance", "variance_tilt"}
     assert by_name["d_turned"]["message"].startswith("azimuth off by")
     assert (
