@@ -407,8 +407,9 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
     gamma, second, gap = _minima(q)
 
     ambiguous = _axis_only(b.theta)
-    ref = b.theta[:, 0]
-    # ambiguous by design: the branch with γ − θ_ref in [0, π] (as arccos would give)
+    # ambiguous by design: the branch with γ − θ_ref in [0, π] (as arccos would give), θ_ref the
+    # axis taken in [0, π), so that the order of the dwells does not pick the branch
+    ref = np.mod(b.theta[:, 0], math.pi)
     flip = (
         ambiguous & np.isfinite(second) & (wrap_pi(gamma - ref) < 0) & (wrap_pi(second - ref) >= 0)
     )
@@ -579,6 +580,11 @@ def batch_input(dwells: Sequence[Dwell], latitude: float) -> BatchInput:
     )
 
 
+def _main_axis(dwells: Sequence[Dwell]) -> float:
+    """Angle of the first dwell that is not the quadrant one (whatever order they come in)."""
+    return next((d.angle for d in dwells if d.role != "quadrant"), dwells[0].angle)
+
+
 def _on_axis(a: float, ref: float) -> bool:
     return min(abs(wrap_pi(a - ref)), abs(wrap_pi(a - ref - math.pi))) <= ANGLE_TOLERANCE
 
@@ -593,7 +599,7 @@ def _check_geometry(scheme: str, dwells: Sequence[Dwell]) -> None:
         )
     if scheme in ("two_position", "symmetric_two_position"):
         need = 2 if scheme == "two_position" else 3
-        ref = angles[0]
+        ref = _main_axis(dwells)
         main = [
             a
             for a, d in zip(angles, dwells, strict=True)
@@ -732,7 +738,7 @@ def infer_scheme(dwells: Sequence[Dwell]) -> str:
     roles = {d.role for d in dwells}
     if "coarse" in roles or "fine" in roles:
         return "adaptive"
-    ref = dwells[0].angle
+    ref = _main_axis(dwells)
     main_angles = [d.angle for d in dwells if _on_axis(d.angle, ref) and d.role != "quadrant"]
     on_axis_only = len(main_angles) == len(dwells) or "quadrant" in roles
     if on_axis_only or len(_clusters([d.angle for d in dwells])) < 3:

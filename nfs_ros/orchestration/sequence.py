@@ -534,8 +534,8 @@ def order_for_travel(scheme: str, positions: list[PlannedPosition]) -> list[Plan
     two_position: the short quadrant stop between the two main ones (0-90-180: 180° of travel
     instead of 270°); the estimator tells the quadrant from the mains by their axes, not their
     order. Every other scheme keeps its order (the symmetric one cancels drift by its timing; the
-    circles are already shortest; the adaptive fine pair stays east then west: reversing it gave
-    fixes 180° off in the system test, the estimator is order-sensitive there).
+    circles are already shortest; the adaptive fine pair stays east then west, as planned: the
+    estimator does not depend on the order of the dwells, test_core_estimators checks it).
     """
     if scheme == "two_position" and len(positions) == 3 and positions[2].role == "quadrant":
         return [positions[0], positions[2], positions[1]]

@@ -178,6 +178,31 @@ def test_ambiguity_flag_and_alternative() -> None:
         assert abs(wrap_pi(resolved.azimuth - gamma)) < 1e-9
 
 
+@pytest.mark.parametrize("scheme", ["two_position", "two_position_axis_only", "adaptive"])
+def test_the_order_of_the_dwells_does_not_matter(scheme: str) -> None:
+    """The same dwells (same times) listed in another order give the same fix: the quadrant
+    dwell first, the mirror branch of an axis-only fix, the adaptive fine pair west first."""
+    lat, gamma = RAD(40.0), RAD(35.0)
+    kw = {"base_roll": RAD(1.0), "base_pitch": RAD(-0.5)}
+    if scheme == "adaptive":
+        dwells = _noisy(_scheme_dwells("adaptive", gamma, lat, **kw), 1e-14, 3)
+        orders = [[0, 1, 2, 3, 5, 4], [5, 4, 3, 2, 1, 0]]
+    else:
+        angles = [0.0, math.pi] + ([math.pi / 2] if scheme == "two_position" else [])
+        roles = ["main", "main", "quadrant"][: len(angles)]
+        dwells = _noisy(rigid_dwells(gamma, lat, angles, roles=roles, **kw), 1e-14, 4)
+        orders = [[2, 0, 1], [1, 2, 0]] if len(angles) == 3 else [[1, 0]]
+    name = "two_position" if scheme.startswith("two") else scheme
+    ref = solve(name, dwells, latitude=lat, errors=EM)
+    for order in orders:
+        fix = solve(name, [dwells[i] for i in order], latitude=lat, errors=EM)
+        assert fix.azimuth == pytest.approx(ref.azimuth, abs=1e-9)
+        assert fix.variance == pytest.approx(ref.variance, rel=1e-6)
+        assert fix.ambiguous == ref.ambiguous
+        if ref.ambiguous:
+            assert fix.azimuth_alternative == pytest.approx(ref.azimuth_alternative, abs=1e-9)
+
+
 def _noisy(dwells: list[Dwell], var: float, seed: int) -> list[Dwell]:
     rng = np.random.default_rng(seed)
     return [replace(d, mean_rate=d.mean_rate + math.sqrt(var) * float(rng.standard_normal()),
