@@ -365,12 +365,15 @@ class SchemeReport:
     geometry: dict[str, float]
 
 
-def _white(scheme: str, runs: int, rng: np.random.Generator, rate_hz: float) -> dict[str, Any]:
+def _white(
+    scheme: str, runs: int, rng: np.random.Generator, rate_hz: float,
+    headings: Sequence[float] = HEADINGS_DEG,
+) -> dict[str, Any]:
     setting = Setting("kvh", {}, 0.0, colored=False)
     parts = [
         simulate_cell(scheme, h, lat, runs, setting, rng, rate_hz=rate_hz)
         for lat in LATITUDES_DEG
-        for h in HEADINGS_DEG
+        for h in headings
     ]
     d = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     ok = d["valid"] > 0.5
@@ -400,14 +403,15 @@ def _white(scheme: str, runs: int, rng: np.random.Generator, rate_hz: float) -> 
 
 
 def _all(
-    scheme: str, grade: str, runs: int, rng: np.random.Generator, rate_hz: float
+    scheme: str, grade: str, runs: int, rng: np.random.Generator, rate_hz: float,
+    headings: Sequence[float] = HEADINGS_DEG,
 ) -> dict[str, Any]:
     limit = float(OrchestratorConfig.from_mapping({}).tilt_limit_deg)
     setting = Setting(grade, dict(ALL_SOURCES), 0.95 * limit, colored=True)
     cells = {
         (float(h), float(lat)): simulate_cell(scheme, h, lat, runs, setting, rng, rate_hz=rate_hz)
         for lat in LATITUDES_DEG
-        for h in HEADINGS_DEG
+        for h in headings
     }
     return _cells_summary(cells)
 
@@ -459,15 +463,16 @@ def run_bench(
     long_runs: int,
     grade: str,
     progress: Callable[[str], None] = lambda _s: None,
+    headings: Sequence[float] = HEADINGS_DEG,
 ) -> list[SchemeReport]:
-    """Every section for every scheme."""
+    """Every section for every scheme (white and all sources over ``headings`` x LATITUDES_DEG)."""
     rng = np.random.default_rng(seed)
     out = []
     for scheme in schemes:
         progress(f"{scheme}: white")
-        white = _white(scheme, max(2, runs // 4), rng, rate_hz)
+        white = _white(scheme, max(2, runs // 4), rng, rate_hz, headings)
         progress(f"{scheme}: all sources")
-        allsrc = _all(scheme, grade, runs, rng, rate_hz)
+        allsrc = _all(scheme, grade, runs, rng, rate_hz, headings)
         progress(f"{scheme}: long dwells")
         long = _long(scheme, long_runs, rng, rate_hz)
         progress(f"{scheme}: geometry")
@@ -476,7 +481,9 @@ def run_bench(
     return out
 
 
-def _table(reports: list[SchemeReport], runs: int, grade: str) -> str:
+def _table(
+    reports: list[SchemeReport], runs: int, grade: str, headings: Sequence[float] = HEADINGS_DEG
+) -> str:
     lines = [
         "white noise (kvh ARW, level base): efficiency = pooled CRB / pooled RMS; time to "
         f"{TARGET_SIGMA_DEG:g}° at 45° vs the CR minimum (N/(Ω_h σ))²",
@@ -494,7 +501,7 @@ def _table(reports: list[SchemeReport], runs: int, grade: str) -> str:
     chance = reports[0].all_sources["chance_outside"] if reports else (math.nan, math.nan)
     lines += [
         "",
-        f"all sources ({grade}), {len(HEADINGS_DEG)} headings x {len(LATITUDES_DEG)} latitudes, "
+        f"all sources ({grade}), {len(headings)} headings x {len(LATITUDES_DEG)} latitudes, "
         f"{runs} runs a cell. A calibrated cell's NEES lies in [{band[0]:.2f}, {band[1]:.2f}] 95 %"
         f" of the time; by chance alone {chance[0]:.1f} cells fall outside [{NEES_BAND[0]},"
         f" {NEES_BAND[1]}] and {chance[1]:.1f} outside [90, 98] %",
@@ -566,6 +573,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help="20 runs a cell, 5 per long-dwell heading"
     )
     parser.add_argument("--cells", metavar="FILE.json", help="also write every cell's figures")
+    parser.add_argument(
+        "--heading-step",
+        type=float,
+        default=15.0,
+        help="heading grid step, deg (15; e.g. 45 for more runs a cell in the same time)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -573,16 +586,23 @@ def run(args: argparse.Namespace) -> int:
     schemes = tuple(s for s in args.schemes.split(",") if s)
     bad = [s for s in schemes if s not in SCHEMES]
     runs, long_runs = (20, 5) if args.quick else (args.runs, args.long_runs)
-    if bad or runs < 2 or long_runs < 1 or not args.rate > 0:
-        print(f"bench accuracy: bad --schemes {bad}, --runs {runs} or --rate", file=sys.stderr)
+    step = args.heading_step
+    if bad or runs < 2 or long_runs < 1 or not args.rate > 0 or not 0 < step <= 360:
+        print(
+            f"bench accuracy: bad --schemes {bad}, --runs {runs}, --rate or --heading-step",
+            file=sys.stderr,
+        )
         return 2
+    headings = tuple(float(h) for h in np.arange(0.0, 360.0 - 1e-9, step))
     start = time.perf_counter()
 
     def progress(msg: str) -> None:
         print(f"  [{time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     speed = physics_speed()
-    reports = run_bench(schemes, runs, args.seed, args.rate, long_runs, args.grade, progress)
+    reports = run_bench(
+        schemes, runs, args.seed, args.rate, long_runs, args.grade, progress, headings
+    )
     elapsed = time.perf_counter() - start
     if args.json:
         for r in reports:
@@ -591,7 +611,7 @@ def run(args: argparse.Namespace) -> int:
     if args.cells:
         with open(args.cells, "w") as f:
             json.dump([r.__dict__ for r in reports], f, indent=1)
-    print(_table(reports, runs, args.grade))
+    print(_table(reports, runs, args.grade, headings))
     print(
         f"\nphysics: a 10-minute 1 kHz gyro record (ARW, BI, RRW, drift, quantisation) in"
         f" {speed[0]:.3f} s = {speed[1]:.0f} x one numpy draw of 600 000 normals"
