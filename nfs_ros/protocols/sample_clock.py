@@ -80,6 +80,8 @@ _ANCHOR_LEAD_NS = 5e6
 #: Loop gains per window (a critically damped second-order loop: double pole at 0.75).
 _GAIN_PHASE = 0.5
 _GAIN_PERIOD = 0.0625
+#: Gain on the measured frequency error while the phase slew saturates (see SampleClock._track).
+_GAIN_FREQUENCY = 0.125
 
 
 class SampleClock:
@@ -117,6 +119,11 @@ class SampleClock:
         self._slew = 0.0  # ns added to every sample step while the phase is being corrected
         self._win_min = math.inf
         self._win_samples = 0
+
+    @property
+    def locked(self) -> bool:
+        """Whether the acquisition is over: from here on the stamps are evenly spaced."""
+        return self._anchored and self._stage == _TRACKING
 
     @property
     def drift_ppm(self) -> float:
@@ -214,6 +221,7 @@ class SampleClock:
         if count:
             self.reanchors += 1
         self._slew = 0.0
+        self._prev_e = 0.0  # the phase was just put on the earliest arrival
         self._win_min = math.inf
         self._win_samples = 0
         self._late_windows = 0
@@ -244,11 +252,18 @@ class SampleClock:
             self._stage = min(self._stage + 1, _TRACKING)
             return
         slew_bound = cfg.max_slew_ppm * 1e-6 * self._nominal
+        # the period's error, seen in how the phase error moved beyond what the slew explains
+        freq_error = (e - self._prev_e) / n + self._slew
         slew = _GAIN_PHASE * e / n
         self._slew = min(max(slew, -slew_bound), slew_bound)
-        if abs(slew) <= slew_bound:  # no period update while the slew saturates (windup)
-            period = self._period + _GAIN_PERIOD * e / n
-            self._period = min(max(period, self._nominal - bound), self._nominal + bound)
+        # Saturated, integrating the phase error would wind up (a phase offset being slewed out
+        # is no period error), and not trimming at all would trap a period error beyond the
+        # slew's bound (a rough acquisition: the phase runs off to a step). So trim by the
+        # measured frequency error then (zero for a pure phase offset).
+        saturated = abs(slew) > slew_bound
+        trim = _GAIN_FREQUENCY * freq_error if saturated else _GAIN_PERIOD * e / n
+        self._period = min(max(self._period + trim, self._nominal - bound), self._nominal + bound)
+        self._prev_e = e
         self._win_min = math.inf
         self._win_samples = 0
         # keep the float part small (ns resolution over days)
@@ -305,6 +320,7 @@ def clock_values(clock: SampleClock | None, wall: WallClockMap) -> dict[str, obj
     if clock is None:
         return {}
     return {
+        "clock_locked": clock.locked,
         "stamp_gaps": clock.gaps,
         "stamp_gap_samples": clock.lost,
         "clock_offset_us": round(clock.offset_ns / 1e3, 1),

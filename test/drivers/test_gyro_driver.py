@@ -69,10 +69,6 @@ def test_driver_publishes_the_earth_rate(
         probe.destroy_node()
 
 
-# A known defect, open on issue 13: in about half the runs of this file on a quiet machine the
-# stamps around the dropped frame are wrong (one spacing of 2.38 ms at 250 Hz; or no gap left).
-# Not strict, so the suite stays green while the sample clock's re-anchoring is fixed.
-@pytest.mark.xfail(strict=False, reason="sample clock defect around a dropped frame (issue 13)")
 def test_stamps_are_evenly_spaced_and_a_dropped_frame_leaves_a_gap(
     ros_context: Any, spinning_executor: Any, rig: SimRig
 ) -> None:
@@ -82,13 +78,22 @@ def test_stamps_are_evenly_spaced_and_a_dropped_frame_leaves_a_gap(
     spinning_executor.add(driver, probe)
     try:
         assert driver.start()
-        assert rates.wait_for(lambda m: len(m) >= 750)  # 3 s: past the clock's acquisition
-        start = rates.count()
+
+        # Counted in samples published: the subscriber may lag the driver by a second under
+        # load (then the dropped frame comes long after the received count), never lead it.
+        def published() -> int:
+            return int(str(driver.diagnostic_values()["samples_published"]))
+
+        # past the clock's acquisition (about 2 s), then 200 evenly spaced samples
+        assert wait_until(lambda: driver.diagnostic_values()["clock_locked"] is True)
+        locked_at = published()
+        assert wait_until(lambda: published() >= locked_at + 200)
         gaps_before = int(str(driver.diagnostic_values()["stamp_gaps"]))
-        rig.gyro.drop_frames(1)
-        assert rates.wait_for(lambda m: len(m) >= start + 250)
+        rig.gyro.drop_frames(1)  # the device's next frame (after the pty's ~100 queued)
+        dropped_at = published()
+        assert rates.wait_for(lambda m: len(m) >= dropped_at + 250)
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in rates.messages]
-        steps = [b - a for a, b in itertools.pairwise(stamps[start - 200 :])]
+        steps = [b - a for a, b in itertools.pairwise(stamps[locked_at:])]
         period = sorted(steps)[len(steps) // 2]
         assert period == pytest.approx(4e6, rel=1e-3)  # the configured 250 Hz
         # every spacing a whole number of periods to the µs (arrivals jitter by ms): a sample

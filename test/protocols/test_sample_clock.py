@@ -32,10 +32,13 @@ def _stream(
     read_every_ns: float = 5e6,
     counter: bool = True,
     seed: int = 3,
+    floor_jitter_ns: float = 0.0,
 ) -> dict[int, int]:
     """Feed (index, sample time, counter) frames, read in chunks every ~``read_every_ns`` with a
-    jittery latency; returns index -> stamp."""
+    jittery latency; returns index -> stamp. ``floor_jitter_ns``: the latency's floor moves by up
+    to that much every 0.5 s (a real pty's: its earliest arrival per second varies by ~100 µs)."""
     rng = random.Random(seed)
+    floor, floor_until = 0.0, 0.0
     pending = sorted(frames, key=lambda f: f[1])
     stamps: dict[int, int] = {}
     read_at = pending[0][1] + LATENCY_NS
@@ -46,8 +49,10 @@ def _stream(
         while i < len(pending) and pending[i][1] + LATENCY_NS <= read_at:
             chunk.append(pending[i])
             i += 1
+        if floor_jitter_ns and read_at > floor_until:
+            floor, floor_until = rng.uniform(0.0, floor_jitter_ns), read_at + 5e8
         if chunk:
-            arrival = round(read_at + rng.expovariate(1 / 50_000))
+            arrival = round(read_at + floor + rng.expovariate(1 / 50_000))
             counters: list[int] | int = [c for _, _, c in chunk] if counter else len(chunk)
             stamped = clock.stamp(counters, arrival)
             stamps.update(zip((k for k, _, _ in chunk), stamped, strict=True))
@@ -78,6 +83,24 @@ def test_a_dropped_frame_leaves_a_gap_and_the_spacing_stays_even() -> None:
     # anchored to the earliest arrivals: late by the link's least latency, never ahead
     late = [stamps[k] - (T0 + k * PERIOD_NS) for k in settled]
     assert min(late) > LATENCY_NS - 10_000 and max(late) < LATENCY_NS + 150_000
+
+
+def test_a_wandering_latency_floor_is_tracked_without_a_step() -> None:
+    """The period learnt in the 1-s acquisition is off by ~100 ppm on such a link: more than the
+    phase slew's bound. The loop must still trim it (it once froze the trim while the slew
+    saturated, ran ahead and re-anchored: a step back, a dropped frame's gap swallowed)."""
+    rate, seconds = 250, 60
+    period = 1e9 / rate * (1 + 60e-6)
+    clock = SampleClock(SampleClockConfig(rate_hz=rate, counter_modulus=128))
+    drops = range(rate * 10, rate * seconds, rate * 3)
+    frames = _frames(rate * seconds, drop=drops, period=period)
+    stamps = _stream(clock, frames, floor_jitter_ns=300_000, seed=5)
+    assert clock.reanchors == 0 and clock.overlapped == 0
+    assert clock.drift_ppm == pytest.approx(60, abs=25)
+    settled = sorted(k for k in stamps if k >= rate * 3)  # after the 2-s acquisition
+    for a, b in itertools.pairwise(settled):
+        # the slew: at most 100 ppm of a period (0.4 µs at 250 Hz), a period trim far less
+        assert stamps[b] - stamps[a] == pytest.approx((b - a) * period, abs=1_000 + 5e-4 * period)
 
 
 def test_an_outage_longer_than_the_counter_cycle_keeps_its_length() -> None:
