@@ -204,7 +204,8 @@ def test_replay_reads_the_orchestrators_file_as_the_node_would(tmp_path: Path) -
 
     base, _ = replay(None)
     turned, quiet = replay("/**/orchestrator")
-    assert math.isclose((turned - base) % 360.0, 90.0, abs_tol=1e-6) and "warning" not in quiet
+    # 90 deg about the tilted base normal: 90 deg in heading to second order in the tilt
+    assert math.isclose((turned - base) % 360.0, 90.0, abs_tol=0.01) and "warning" not in quiet
     same, warned = replay("orchestrator")
     assert same == base and "write '/**/orchestrator'" in warned
 
