@@ -329,6 +329,8 @@ class FixSequence:
         self.status.report(
             Phase.SOLVING, progress=1.0, index=stops, count=stops, scheme=DEMAND_SCHEME
         )
+        if feedback is not None:  # the sigma the stop was decided on
+            feedback(Phase.SOLVING.label, stops - 1, stops, 1.0, sigma_deg())
         dwells = await self._wait_dwells(run, stops)
         return self._solve(run, DEMAND_SCHEME, dwells, first_move)
 

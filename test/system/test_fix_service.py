@@ -191,7 +191,7 @@ def test_a_fix_on_demand_reports_its_sigma_stops_at_the_target_and_replays(
     assert result.fix.scheme == "adaptive"
     assert math.degrees(math.sqrt(result.fix.variance)) <= 2.0
     sigmas = [f.predicted_sigma_deg for f in feedback if math.isfinite(f.predicted_sigma_deg)]
-    assert sigmas and min(sigmas) < 2.0 * 1.5  # the feedback followed the sigma down
+    assert sigmas and sigmas[-1] <= 2.0  # the feedback's last sigma: the one the stop saw
     error = angle_error_deg(math.degrees(result.fix.azimuth), harness.truth_deg)
     assert abs(error) < 4.0 * math.degrees(math.sqrt(result.fix.variance))
     again = replay(result.message.rsplit("; bag ", 1)[1])
