@@ -452,7 +452,9 @@ class FixSequence:
         coarse_fix = solve(
             "four_position", coarse, latitude=request.latitude, errors=run.config.error_model()
         )
-        return plan_adaptive_fine(coarse_fix, request.dwell_time)
+        return nearest_first(
+            self.turntable.angle(), plan_adaptive_fine(coarse_fix, request.dwell_time)
+        )
 
     # -- passive: whatever the streams show ---------------------------------------------------
 
@@ -533,15 +535,38 @@ def _plan_progress(done: float, total: float, extra: float) -> float:
 def order_for_travel(scheme: str, positions: list[PlannedPosition]) -> list[PlannedPosition]:
     """The positions in an order with less turntable travel, where the scheme allows it.
 
-    two_position: the short quadrant stop between the two main ones (0-90-180: 180° of travel
-    instead of 270°); the estimator tells the quadrant from the mains by their axes, not their
-    order. Every other scheme keeps its order (the symmetric one cancels drift by its timing; the
-    circles are already shortest; the adaptive fine pair stays east then west, as planned: the
-    estimator does not depend on the order of the dwells, test_core_estimators checks it).
+    The estimator does not depend on the order of the dwells (test_core_estimators permutes
+    them): it tells the quadrant from the mains by their axes and takes every dwell's mid-time
+    for the drift. So the short quadrant stop goes between the mains:
+    - two_position: 0-90-180 (180° of travel instead of 270°);
+    - symmetric_two_position: 0-90-180-0 (360° instead of 0-180-0-90's 450°). A linear drift
+      still cancels: the drift column is estimated from the repeated 0 (its variance inflation
+      at most 1.08 over γ, against 1.36 with the quadrant last, whose dwell then correlates
+      with the drift), and where it is not estimated the drift's variance is in the error
+      model (estimators.DRIFT_INFLATION_LIMIT).
+    The circles are already shortest; the adaptive fine pair is ordered where it is planned
+    (nearest_first).
     """
-    if scheme == "two_position" and len(positions) == 3 and positions[2].role == "quadrant":
-        return [positions[0], positions[2], positions[1]]
+    if len(positions) >= 3 and positions[-1].role == "quadrant":
+        if scheme == "two_position" and len(positions) == 3:
+            return [positions[0], positions[2], positions[1]]
+        if scheme == "symmetric_two_position" and len(positions) == 4:
+            return [positions[0], positions[3], positions[1], positions[2]]
     return positions
+
+
+def nearest_first(here: float | None, positions: list[PlannedPosition]) -> list[PlannedPosition]:
+    """A pair of positions with the one nearer to the table's angle ``here`` first (the
+    adaptive fine pair: east-west or west-east gives the same fix; the travel differs by up to
+    180°)."""
+    if here is None or len(positions) != 2:
+        return positions
+    a, b = positions
+
+    def distance(p: PlannedPosition) -> float:
+        return abs(math.remainder(p.angle - here, 2 * math.pi))
+
+    return [b, a] if distance(b) < distance(a) else positions
 
 
 def vehicle_fix(run: FixRun, fix: Fix, dwells: list[Dwell], duration: float) -> VehicleFix:

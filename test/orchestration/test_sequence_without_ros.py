@@ -134,6 +134,37 @@ def test_a_four_position_fix_runs_without_ros() -> None:
     assert abs(error) < 5.0 * math.sqrt(fix.variance), (math.degrees(error), fix.variance)
 
 
+@pytest.mark.parametrize("scheme", ["symmetric_two_position", "adaptive"])
+def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
+    """symmetric visits 0-90-180-0 (the quadrant between the mains); adaptive goes to the
+    nearer of its fine pair first. Either way the fix stays within its sigma."""
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": scheme, "dwell_time": 4.0, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+    rig.run = run
+    published: list[VehicleFix] = []
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=published.append, finish=lambda: None)
+    )
+    assert outcome.success, outcome.message
+    moves = [round(math.degrees(a)) % 360 for a in rig.moves]
+    if scheme == "symmetric_two_position":
+        assert moves == [90, 180, 0]  # and the table ends at home: no move back
+    else:
+        assert moves[:3] == [90, 180, 270]
+        fine = moves[3:5]
+        assert abs(math.remainder(math.radians(fine[1] - fine[0]), 2 * math.pi)) == (
+            pytest.approx(math.pi, abs=0.02)
+        )
+        travel = [abs(math.remainder(math.radians(f - 270), 2 * math.pi)) for f in fine]
+        assert travel[0] <= travel[1]
+    error = math.remainder(published[0].azimuth - rig.azimuth, 2 * math.pi)
+    assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
+
+
 def test_the_sequence_modules_import_no_ros() -> None:
     code = (
         "import sys; import nfs_ros.orchestration.sequence; "

@@ -151,10 +151,12 @@ def test_adaptive_fix_replays_exactly(harness: Harness) -> None:
     assert answer.success, answer.message
     fix = answer.fix
     assert len(fix.positions) == 6
-    # the fine stage puts the axis east and west: θ = γ0 - 90 deg and γ0 + 90 deg
+    # the fine stage puts the axis east and west: θ = γ0 - 90 deg and γ0 + 90 deg (the pair in
+    # the order of less travel from the last coarse position)
     fine = [math.degrees(a) for a in fix.positions[4:]]
     east = (harness.truth_deg - 90.0) % 360.0
-    assert abs(angle_error_deg(fine[0], east)) < 20.0
+    assert min(abs(angle_error_deg(f, east)) for f in fine) < 20.0
+    assert abs(angle_error_deg(fine[1], fine[0] + 180.0)) < 1e-6
     error = angle_error_deg(math.degrees(fix.azimuth), harness.truth_deg)
     assert abs(error) < 4.0 * math.degrees(math.sqrt(fix.variance))
     bag = answer.message.rsplit("; bag ", 1)[1]
