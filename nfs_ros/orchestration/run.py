@@ -77,6 +77,9 @@ class FixRun:
         self.max_tilt = 0.0
         self.started = time.monotonic()
         self.stop_reason = ""  # what ended the measuring (core.demand.STOP_*), once it ended
+        # the least latency seen from "dwell long enough" to the move (orchestration.sequence)
+        self.move_lead = 0.0
+        self.move_latency_pending: tuple[int, float] | None = None
 
     def record(self, topic: str, data: bytes, stamp: float, log_time_ns: int) -> None:
         if self.recorder is not None and (self.freeze_stamp is None or stamp <= self.freeze_stamp):

@@ -39,6 +39,7 @@ WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request wai
 #: (a 1 Hz GNSS topic is discovered and delivers within it); later, no NavSatFix: no latitude
 NAVSAT_GRACE = 3.0
 HOME_TOLERANCE = 1e-9  # rad: already home, no move
+MAX_MOVE_LEAD = 0.5  # s: a longer "latency" to a move is not one (a stall): not learnt
 MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a new dwell on demand holds before it may end
 
 
@@ -387,9 +388,15 @@ class FixSequence:
         if not extend:  # wait for the segmenter to see the stationary segment at the angle reached
             report(Phase.SETTLING)
         reason = ""
+        # A planned dwell followed by a move ends early by the least latency seen so far from
+        # "long enough" to the table moving (the dwell goes on until the move shows): it still
+        # holds its planned time, and the fix its honest length, with less idle measuring.
+        anticipate = not last and until is None
         while True:
             check_run(run, cancelled, self.streams)
             with run.lock:
+                _learn_move_latency(run)  # the last move's, once its dwell closed
+                lead = run.move_lead if anticipate else 0.0
                 angle = run.segmenter.open_angle
                 start = run.segmenter.open_dwell_start
                 measured = run.segmenter.open_dwell_duration
@@ -399,9 +406,14 @@ class FixSequence:
             if run.monitored_dwell_start is not None and measured > 0.0:
                 report(Phase.MEASURING, min(measured, position.dwell))
                 reason = until() if until is not None else ""
-            if reason or (run.monitored_dwell_start is not None and measured >= position.dwell):
+            if reason or (
+                run.monitored_dwell_start is not None and measured >= position.dwell - lead
+            ):
                 break
             await self.streams.tick()
+        if not last and not reason:
+            with run.lock:  # which dwell closes when the table moves, and how long it was here
+                run.move_latency_pending = (len(run.segmenter.dwells), measured)
         if last:
             # The last dwell ends here: nothing stamped later is recorded, so the bag's last
             # stationary segment ends where the live one does (nfs_ros/core/segmenter.py).
@@ -525,6 +537,20 @@ class FixSequence:
             self.log.error(f"return home failed: {exc}")
             return f"return home failed: {exc}"
         return ""
+
+
+def _learn_move_latency(run: FixRun) -> None:
+    """Once the dwell left for a move is closed: its length beyond what it held when the move
+    was decided is the latency to the move; ``run.move_lead`` is the least seen (call under
+    ``run.lock``)."""
+    pending = run.move_latency_pending
+    dwells = run.segmenter.dwells
+    if pending is None or len(dwells) <= pending[0]:
+        return
+    run.move_latency_pending = None
+    latency = dwells[pending[0]].duration - pending[1]
+    if 0.0 <= latency <= MAX_MOVE_LEAD:
+        run.move_lead = latency if run.move_lead == 0.0 else min(run.move_lead, latency)
 
 
 def _plan_progress(done: float, total: float, extra: float) -> float:

@@ -41,6 +41,7 @@ class Rig:
         self.theta = 0.0
         self.run: FixRun | None = None
         self.moves: list[float] = []
+        self.move_delay = 0.0  # s from rotate_to to the table moving
         self.phases: list[Phase] = []
         self._stats = {name: StreamStats() for name in ("gyro", "tilt", "joint")}
         self._log: list[str] = []
@@ -54,6 +55,9 @@ class Rig:
 
     async def rotate_to(self, angle: float, timeout: float, abort: object = None) -> float:
         self.moves.append(angle)
+        for _ in range(round(self.move_delay / TICK)):  # the command's way to the motor
+            self.advance(TICK)
+            await asyncio.sleep(0)
         start = self.theta
         steps = int(MOVE_TIME / TICK)
         for k in range(1, steps + 1):
@@ -163,6 +167,26 @@ def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
         assert travel[0] <= travel[1]
     error = math.remainder(published[0].azimuth - rig.azimuth, 2 * math.pi)
     assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
+
+
+def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan() -> None:
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": "four_position", "dwell_time": 3.0, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    rig.move_delay = 0.3
+    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+    rig.run = run
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
+    )
+    assert outcome.success, outcome.message
+    durations = [d.duration for d in run.segmenter.dwells]
+    assert run.move_lead == pytest.approx(0.3, abs=2 * TICK)  # learnt at the first move
+    assert durations[0] == pytest.approx(3.0 + 0.3, abs=2 * TICK)  # nothing learnt yet
+    for d in durations[1:]:
+        assert 3.0 <= d <= 3.0 + 2 * TICK  # the plan held, without the idle 0.3 s
 
 
 def test_the_sequence_modules_import_no_ros() -> None:
