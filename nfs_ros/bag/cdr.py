@@ -28,6 +28,9 @@ IMU_ORIENTATION = 0
 IMU_ANGULAR_VELOCITY_X = 104
 IMU_ANGULAR_VELOCITY_COV0 = 128
 IMU_BODY_SIZE = 296
+#: Batches smaller than this are decoded with struct, message by message (the orchestrator's
+#: ~10 per wake-up): numpy's per-call cost would exceed what its gathers save.
+FEW_MESSAGES = 32
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +111,8 @@ def decode_imu(
     Raises:
         BagError: a message is too short or not plain CDR.
     """
+    if starts.size < FEW_MESSAGES:
+        return _decode_few_imus(buf, starts, ends, topic, orientation)
     arr = np.frombuffer(buf, dtype=np.uint8)
     stamp, after_name, endian = header_stamps(buf, starts, ends, "Imu", topic)
     n = starts.size
@@ -125,6 +130,41 @@ def decode_imu(
     cov0[:] = _gather(arr, fields + IMU_ANGULAR_VELOCITY_COV0, 8).view(f8).ravel()
     if quat is not None:
         quat[:] = _gather(arr, fields + IMU_ORIENTATION, 32).view(f8).reshape(n, 4)
+    return ImuFields(stamp, rate, cov0, quat)
+
+
+def _decode_few_imus(
+    buf: bytes, starts: NDArray[np.int64], ends: NDArray[np.int64], topic: str, orientation: bool
+) -> ImuFields:
+    """decode_imu of a few messages (the orchestrator's batches) with struct: the same values,
+    without numpy's per-call cost."""
+    n = starts.size
+    stamp, rate, cov0 = np.empty(n), np.empty(n), np.empty(n)
+    quat = np.empty((n, 4)) if orientation else None
+    kinds = set()
+    for i, (start, end) in enumerate(zip(starts.tolist(), ends.tolist(), strict=True)):
+        if end - start < 16:
+            raise _invalid("Imu", topic, i)
+        if buf[start] != 0 or buf[start + 1] > 1:
+            raise BagError(
+                f"message {i} on {topic}: unsupported CDR encapsulation "
+                f"{buf[start]}/{buf[start + 1]} (only plain CDR is read)"
+            )
+        kinds.add(buf[start + 1])
+        fmt = _ENDIAN[buf[start + 1]]
+        sec, nsec, name_len = struct.unpack_from(f"{fmt}iII", buf, start + 4)
+        fields = start + 4 + int(_align(12 + name_len, 8))
+        if name_len == 0 or nsec >= 10**9 or fields + IMU_BODY_SIZE > end:
+            raise _invalid("Imu", topic, i)
+        stamp[i] = float(sec) + float(nsec) * 1e-9  # header_stamps' arithmetic
+        rate[i], cov0[i] = (
+            struct.unpack_from(f"{fmt}d", buf, fields + offset)[0]
+            for offset in (IMU_ANGULAR_VELOCITY_X, IMU_ANGULAR_VELOCITY_COV0)
+        )
+        if quat is not None:
+            quat[i] = struct.unpack_from(f"{fmt}4d", buf, fields + IMU_ORIENTATION)
+    if len(kinds) > 1:
+        raise BagError(f"{topic}: Imu messages of mixed endianness")
     return ImuFields(stamp, rate, cov0, quat)
 
 

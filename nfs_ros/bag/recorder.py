@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -272,20 +272,27 @@ class BagRecorder:
         Raises:
             BagError: topic not registered, recorder not open.
         """
+        self.write_many(topic, (data,), log_time_ns)
+
+    def write_many(
+        self, topic: str, messages: Iterable[bytes | memoryview], log_time_ns: int
+    ) -> None:
+        """:meth:`write` of each message (received together at ``log_time_ns``), in order."""
         with self._lock:
             writer = self._require_open()
             channel = self._channels.get(topic)
             if channel is None:
                 raise BagError(f"{self.path}: topic {topic} not registered (add_topic first)")
             stamp = int(log_time_ns)
-            sequence = self._counts[topic] + self._pending[topic]
-            writer.add_message(channel, stamp, bytes(data), stamp, sequence)
-            self._pending[topic] += 1
             self._first_ns = min(self._first_ns, stamp)
             self._last_ns = max(self._last_ns, stamp)
-            self._pending_bytes += _MESSAGE_RECORD + len(data)
-            if self._pending_bytes >= self.chunk_bytes:
-                self._flush_locked()
+            for data in messages:
+                sequence = self._counts[topic] + self._pending[topic]
+                writer.add_message(channel, stamp, bytes(data), stamp, sequence)
+                self._pending[topic] += 1
+                self._pending_bytes += _MESSAGE_RECORD + len(data)
+                if self._pending_bytes >= self.chunk_bytes:
+                    self._flush_locked()
 
     def write_message(self, topic: str, message: Any, log_time_ns: int) -> None:
         """Serialize a message exactly (rosbags' serializer) and write it.

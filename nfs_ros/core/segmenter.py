@@ -364,8 +364,14 @@ class DwellSegmenter:
     # -- input ------------------------------------------------------------------------------
 
     def feed_joint(self, t: float, angle: float) -> None:
-        """A turntable joint state (stamp s, angle rad), in stamp order."""
-        self.feed_joints((t,), (angle,))
+        """A turntable joint state (stamp s, angle rad), in stamp order (the live path: no
+        arrays for one message)."""
+        if self._closed:
+            raise SegmentationError("joint state fed after close()")
+        if not (math.isfinite(t) and math.isfinite(angle)):
+            raise SegmentationError(f"non-finite joint state t={t!r} angle={angle!r}")
+        if self.stamps.joint.keep_one(t):
+            self._add_joints([float(t)], [float(angle)])
 
     def feed_joints(self, t: ArrayLike, angle: ArrayLike) -> None:
         """Turntable joint states (stamps s, angles rad) in arrival order."""
@@ -380,8 +386,11 @@ class DwellSegmenter:
             i = int(bad[0])
             raise SegmentationError(f"non-finite joint state t={ts[i]!r} angle={angles[i]!r}")
         keep = self.stamps.joint.keep(ts)
-        if not keep.any():
-            return
+        if keep.any():
+            self._add_joints(ts[keep].tolist(), angles[keep].tolist())
+
+    def _add_joints(self, ts: list[float], angles: list[float]) -> None:
+        """Joint states that passed the stamp check, in order."""
         segments, tolerance = self._segments, self.tolerance
         # A segment closed shorter than this can never be a dwell (a dwell's duration is at
         # most twice its samples' span) nor worth a word: it is dropped, and its samples with
@@ -391,7 +400,7 @@ class DwellSegmenter:
         start = end = current = math.nan  # the open segment, while not built (opened None)
         if opened is not None:
             start, end, current = opened.t_start, opened.t_end, opened.angle
-        for ti, ai in zip(ts[keep].tolist(), angles[keep].tolist(), strict=True):
+        for ti, ai in zip(ts, angles, strict=True):
             if abs(ai - current) <= tolerance:
                 end = ti
                 continue
@@ -407,7 +416,7 @@ class DwellSegmenter:
             opened = _Segment(start, current, self.settle_time, self.settle_from_data)
             segments.append(opened)
         opened.t_end = end
-        self._latest_joint = float(ts[keep][-1])
+        self._latest_joint = ts[-1]
         self._drain_pending()
         self._finalize_ready()
 

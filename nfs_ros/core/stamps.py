@@ -31,6 +31,8 @@ from nfs_ros.errors import EstimationError
 REFUSE_FRACTION = 0.1
 #: Fewer samples than this are too few to call a stream reversed.
 MIN_SAMPLES_FOR_REVERSAL = 10
+#: Batches smaller than this are checked sample by sample (the same counts and verdicts).
+FEW_SAMPLES = 32
 
 
 class StampError(EstimationError):
@@ -55,8 +57,8 @@ class StreamStamps:
         """Mask of the samples of ``t`` (in arrival order) stamped no earlier than every one
         before them; counts the others and the gaps between the kept ones."""
         t = np.asarray(t, dtype=float).ravel()
-        if t.size == 0:
-            return np.zeros(0, dtype=bool)
+        if t.size < FEW_SAMPLES:  # the live batches: numpy's per-call cost would dominate
+            return np.fromiter(map(self.keep_one, t.tolist()), dtype=bool, count=t.size)
         before = np.maximum.accumulate(np.concatenate(([self.latest], t[:-1])))
         mask = t >= before
         self.count += int(t.size)

@@ -47,6 +47,8 @@ class Recorder(Protocol):
 
     def write(self, topic: str, data: bytes, log_time_ns: int) -> None: ...
 
+    def write_many(self, topic: str, messages: list[bytes], log_time_ns: int) -> None: ...
+
 
 class FixRun:
     """State of one fix in progress: its segmenter, disturbance guard and recorder.
@@ -84,6 +86,16 @@ class FixRun:
     def record(self, topic: str, data: bytes, stamp: float, log_time_ns: int) -> None:
         if self.recorder is not None and (self.freeze_stamp is None or stamp <= self.freeze_stamp):
             self.recorder.write(topic, data, log_time_ns)
+
+    def record_many(
+        self, topic: str, batch: list[bytes], stamps: np.ndarray, log_time_ns: int
+    ) -> None:
+        """:meth:`record` of each message of a batch (stamps in s), in one call."""
+        if self.recorder is None:
+            return
+        if self.freeze_stamp is not None:
+            batch = [data for data, t in zip(batch, stamps, strict=True) if t <= self.freeze_stamp]
+        self.recorder.write_many(topic, batch, log_time_ns)
 
     def fail(self, reason: str) -> None:
         """Remember the first failure a data callback saw (the sequence raises it)."""

@@ -159,8 +159,7 @@ class StreamInputs:
         if run is None:
             return
         with run.lock:
-            for data, t in zip(batch, fields.stamp.tolist(), strict=True):
-                run.record(topic, data, t, log_ns)
+            run.record_many(topic, batch, fields.stamp, log_ns)
             try:
                 run.on_rates(fields.stamp, fields.angular_velocity_x, fields.angular_velocity_cov0)
             except EstimationError as exc:

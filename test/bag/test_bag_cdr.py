@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from nfs_ros.bag.cdr import (
+    FEW_MESSAGES,
     decode_imu,
     decode_joint_state,
     decode_joint_states,
@@ -47,10 +48,11 @@ def _pack(raws: list[bytes]) -> tuple[bytes, np.ndarray, np.ndarray]:
     return b"xyz" + b"".join(raws), ends - sizes, ends
 
 
+@pytest.mark.parametrize("count", [1, FEW_MESSAGES + 8])  # decoded by struct, by numpy
 @pytest.mark.parametrize("little_endian", [True, False])
 @pytest.mark.parametrize("frames", [FRAMES[:1], FRAMES[3:4], FRAMES])  # one length, mixed
-def test_imu_fields_match_rosbags(frames: list[str], little_endian: bool) -> None:
-    msgs = [_imu(frames[i % len(frames)], i) for i in range(24)]
+def test_imu_fields_match_rosbags(frames: list[str], little_endian: bool, count: int) -> None:
+    msgs = [_imu(frames[i % len(frames)], i) for i in range(count)]
     raws = [bytes(TS.serialize_cdr(m, IMU_TYPE, little_endian=little_endian)) for m in msgs]
     buf, starts, ends = _pack(raws)
     fields = decode_imu(buf, starts, ends, "/t", orientation=True)
