@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -14,6 +15,9 @@ from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.guards import DisturbanceMonitor
 from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.orchestration.requests import FixRequest
+
+#: s over which a stream's arrival rate is judged (diagnostics and the gyro-rate guard)
+RATE_HORIZON = 5.0
 
 
 @dataclass
@@ -27,15 +31,29 @@ class StreamStats:
     rate_hz: float = 0.0
     decode_errors: int = 0
 
+    #: (start, samples) of the last windows: the rate is judged over RATE_HORIZON s
+    windows: deque[tuple[float, int]] = field(default_factory=deque)
+
     def arrived(self, now: float, count: int = 1) -> None:
+        if self.count == 0:  # the rate counts from the first sample, not the subscription
+            self.window_start = now
+            self.windows.clear()
         self.count += count
         self.window_count += count
         self.last_arrival = now
 
     def roll_window(self, now: float) -> None:
-        span = now - self.window_start
-        if span > 0:
-            self.rate_hz = self.window_count / span
+        """End the current window (the diagnostics period); ``rate_hz`` becomes the arrival
+        rate over the windows of the last RATE_HORIZON s. Over one 1 s window a lossless 1 kHz
+        stream read late and then caught up read 742-858 Hz (the driver's or the intake's
+        thread starved for a moment), which tripped the gyro-rate guard of a fix that lost no
+        sample."""
+        if now <= self.window_start:
+            return
+        self.windows.append((self.window_start, self.window_count))
+        while len(self.windows) > 1 and now - self.windows[1][0] >= RATE_HORIZON:
+            self.windows.popleft()
+        self.rate_hz = sum(count for _, count in self.windows) / (now - self.windows[0][0])
         self.window_start, self.window_count = now, 0
 
     def silent_for(self, now: float) -> float:
