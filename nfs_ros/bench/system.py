@@ -203,16 +203,18 @@ def _count_drops(bag: Path, fix: Any, rate_hz: int) -> dict[str, Any]:
     contents = read_bag(bag)
     gyro = next(v for k, v in contents.imu.items() if k.endswith("gyro/rate"))
     stamps = np.sort(gyro.stamp)
-    span = float(stamps[-1] - stamps[0])
-    # The driver stamps arrival times (bursty), so gaps between stamps do not mean loss; the
-    # simulated device's clock is exact, so the count over the span does.
-    expected = round(span * rate_hz) + 1
+    # The driver stamps samples from the device's counter (protocols/sample_clock.py), so a lost
+    # sample is a gap of whole periods; the clock's period estimate may differ from the nominal
+    # 1/rate by some ppm, which a count over the span would misread as loss or gain.
     steps = np.diff(stamps)
+    period = float(np.median(steps)) if steps.size else 1.0 / rate_hz
+    missing = int(np.sum(np.maximum(np.rint(steps / period) - 1.0, 0.0))) if steps.size else 0
     return {
         "samples_recorded": int(stamps.size),
-        "samples_expected": expected,
-        "dropped": max(0, expected - int(stamps.size)),
+        "samples_expected": int(stamps.size) + missing,
+        "dropped": missing,
         "largest_stamp_gap_ms": float(steps.max() * 1e3) if steps.size else 0.0,
+        "stamp_period_vs_nominal_ppm": (period * rate_hz - 1.0) * 1e6,
     }
 
 
