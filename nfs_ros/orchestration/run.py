@@ -22,39 +22,46 @@ RATE_HORIZON = 5.0
 
 @dataclass
 class StreamStats:
-    """Arrival statistics of one input topic (for guards and diagnostics)."""
+    """Arrival statistics of one input topic (for guards and diagnostics).
+
+    ``rate_hz`` is the stream's sample rate over the last RATE_HORIZON s on the samples' own
+    clock (their stamps, where the caller gives them; else arrival times). A lossless stream
+    that a starved driver or intake delivered late and then caught up read 742-867 Hz of
+    1 kHz over arrival windows of 1-5 s, which tripped the gyro-rate guard (meant for a device
+    set to the wrong data rate) of fixes that lost no sample.
+    """
 
     count: int = 0
     last_arrival: float = -math.inf  # monotonic s
-    window_start: float = field(default_factory=time.monotonic)
     window_count: int = 0
     rate_hz: float = 0.0
     decode_errors: int = 0
-
-    #: (start, samples) of the last windows: the rate is judged over RATE_HORIZON s
+    #: the samples' clock (stamp s, or arrival s) at the newest sample and at the window start
+    clock: float = math.nan
+    window_start: float = math.nan
+    #: (clock at start, samples) of the last windows
     windows: deque[tuple[float, int]] = field(default_factory=deque)
 
-    def arrived(self, now: float, count: int = 1) -> None:
-        if self.count == 0:  # the rate counts from the first sample, not the subscription
-            self.window_start = now
-            self.windows.clear()
+    def arrived(self, now: float, count: int = 1, stamp: float | None = None) -> None:
+        """``count`` samples arrived at monotonic ``now``; ``stamp``: the newest one's stamp."""
         self.count += count
-        self.window_count += count
         self.last_arrival = now
+        self.clock = now if stamp is None else stamp
+        if math.isnan(self.window_start):  # the first samples only start the clock
+            self.window_start = self.clock
+            return
+        self.window_count += count
 
     def roll_window(self, now: float) -> None:
-        """End the current window (the diagnostics period); ``rate_hz`` becomes the arrival
-        rate over the windows of the last RATE_HORIZON s. Over one 1 s window a lossless 1 kHz
-        stream read late and then caught up read 742-858 Hz (the driver's or the intake's
-        thread starved for a moment), which tripped the gyro-rate guard of a fix that lost no
-        sample."""
-        if now <= self.window_start:
+        """End the current window (the diagnostics period) and update ``rate_hz``."""
+        if not self.clock > self.window_start:  # nothing new (or a stamp went back)
             return
         self.windows.append((self.window_start, self.window_count))
-        while len(self.windows) > 1 and now - self.windows[1][0] >= RATE_HORIZON:
+        while len(self.windows) > 1 and self.clock - self.windows[1][0] >= RATE_HORIZON:
             self.windows.popleft()
-        self.rate_hz = sum(count for _, count in self.windows) / (now - self.windows[0][0])
-        self.window_start, self.window_count = now, 0
+        span = self.clock - self.windows[0][0]
+        self.rate_hz = sum(count for _, count in self.windows) / span
+        self.window_start, self.window_count = self.clock, 0
 
     def silent_for(self, now: float) -> float:
         return now - self.last_arrival

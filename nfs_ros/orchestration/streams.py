@@ -153,7 +153,7 @@ class StreamInputs:
             self._stats["gyro"].decode_errors += len(batch)
             self._node.get_logger().error(f"{topic}: undecodable batch: {exc}")
             return
-        self._stats["gyro"].arrived(now, len(batch))
+        self._stats["gyro"].arrived(now, len(batch), float(fields.stamp[-1]))
         log_ns = time.time_ns()
         run = self.run
         if run is None:
@@ -168,8 +168,8 @@ class StreamInputs:
     def _on_tilt(self, data: bytes) -> None:
         now = time.monotonic()
         msg = deserialize_message(data, Imu)
-        self._stats["tilt"].arrived(now)
         t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self._stats["tilt"].arrived(now, 1, t)
         q = msg.orientation
         roll, pitch = roll_pitch_from_quaternion(q.x, q.y, q.z, q.w)
         run = self.run
