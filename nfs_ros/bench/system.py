@@ -207,7 +207,10 @@ def _count_drops(bag: Path, fix: Any, rate_hz: int) -> dict[str, Any]:
     # sample is a gap of whole periods; the clock's period estimate may differ from the nominal
     # 1/rate by some ppm, which a count over the span would misread as loss or gain.
     steps = np.diff(stamps)
-    period = float(np.median(steps)) if steps.size else 1.0 / rate_hz
+    # float64 seconds since the epoch resolve 238 ns, so single steps are quantised (their
+    # median read 72.48 ppm short of 1 ms); the mean of the regular steps is not
+    regular = steps[steps < 1.5 / rate_hz]
+    period = float(np.mean(regular)) if regular.size else 1.0 / rate_hz
     missing = int(np.sum(np.maximum(np.rint(steps / period) - 1.0, 0.0))) if steps.size else 0
     return {
         "samples_recorded": int(stamps.size),
