@@ -123,8 +123,15 @@ def test_launch_command_lines_give_each_node_its_name_and_parameters(
         for name in (*DRIVERS, "orchestrator"):  # autostart:=false: a lifecycle manager's
             state = _call(probe, executor, GetState, f"/nfs/{name}/get_state", GetState.Request())
             assert state.current_state.label == "unconfigured", name
+        # -r __node:= too. A node of an earlier process on this domain (killed) stays in the graph
+        # until its DDS lease ends: wait that out; a real duplicate stays.
         ours = sorted(name for name in names if name.startswith("/nfs/"))
-        assert len(ours) == len(set(ours)), f"duplicate node names: {ours}"  # -r __node:= too
+        deadline = time.monotonic() + TIMEOUT
+        while len(ours) != len(set(ours)) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.5)
+            names = [f"{ns.rstrip('/')}/{n}" for n, ns in probe.get_node_names_and_namespaces()]
+            ours = sorted(name for name in names if name.startswith("/nfs/"))
+        assert len(ours) == len(set(ours)), f"duplicate node names: {ours}"
     finally:
         executor.shutdown()
         probe.destroy_node()
