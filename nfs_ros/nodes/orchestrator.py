@@ -184,6 +184,19 @@ class Orchestrator(ManagedNode):
         parts.outputs.destroy()
         self.destroy_publisher(parts.diagnostics_pub)
 
+    def end_fix(self, timeout: float) -> bool:
+        """Before the executor stops: a fix in flight ends as a cancel does (bag closed, table
+        home, the client answered) while callbacks still run, ``timeout`` s at most; True when
+        no fix remains. Else its coroutine would resume into destroyed handles."""
+        if not self._busy:
+            return True
+        self._deactivated = True
+        self.get_logger().warning("shutting down mid-fix: the fix ends at once")
+        deadline = time.monotonic() + timeout
+        while self._busy and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return not self._busy
+
     def destroy_node(self) -> None:
         """Close what configure opened, then destroy the node."""
         self._teardown()

@@ -232,6 +232,8 @@ class NorthFinderSystem:
         The executor goes first so that no callback runs into a node being destroyed.
         """
         if self._executor is not None:
+            if self.orchestrator is not None and self._thread is not None:
+                self.orchestrator.end_fix(timeout=5.0)
             self._executor.shutdown(timeout_sec=5.0)
             self._executor = None
         if self._thread is not None:

@@ -40,7 +40,7 @@ WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request wai
 NAVSAT_GRACE = 3.0
 HOME_TOLERANCE = 1e-9  # rad: already home, no move
 MAX_MOVE_LEAD = 0.5  # s: a longer "latency" to a move is not one (a stall): not learnt
-MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a new dwell on demand holds before it may end
+MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a dwell holds before it may end early (demand, lead)
 
 
 class Log(Protocol):
@@ -392,11 +392,14 @@ class FixSequence:
         # "long enough" to the table moving (the dwell goes on until the move shows): it still
         # holds its planned time, and the fix its honest length, with less idle measuring.
         anticipate = not last and until is None
+        least = config.min_dwell + MIN_DWELL_MARGIN
         while True:
             check_run(run, cancelled, self.streams)
             with run.lock:
                 _learn_move_latency(run)  # the last move's, once its dwell closed
-                lead = run.move_lead if anticipate else 0.0
+                # never below min_dwell + margin: a short (quadrant) dwell would end before it
+                # began when the least latency seen is longer than a later one
+                lead = min(run.move_lead, max(0.0, position.dwell - least)) if anticipate else 0.0
                 angle = run.segmenter.open_angle
                 start = run.segmenter.open_dwell_start
                 measured = run.segmenter.open_dwell_duration

@@ -7,6 +7,7 @@ false` with the reason (JSON and stderr) or refuse with one line; none may repla
 
 from __future__ import annotations
 
+import gc
 import json
 from pathlib import Path
 
@@ -64,6 +65,10 @@ def test_segmenter_drops_out_of_order_joint_states_instead_of_failing() -> None:
 
 
 def replay_json(bag: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, dict, str]:
+    # rclpy prints a never-retrieved Future's exception when it is collected: one left by an
+    # earlier in-process test must not land in what replay printed
+    gc.collect()
+    capsys.readouterr()
     code = main(["replay", str(bag), "--json"])
     captured = capsys.readouterr()
     return code, json.loads(captured.out) if code == 0 else {}, captured.err

@@ -189,6 +189,36 @@ def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan()
         assert 3.0 <= d <= 3.0 + 2 * TICK  # the plan held, without the idle 0.3 s
 
 
+class SlowFirstMoveRig(Rig):
+    """The first move's command takes ``first_delay`` s to reach the motor, later ones 0.05 s."""
+
+    first_delay = 0.4
+
+    async def rotate_to(self, angle: float, timeout: float, abort: object = None) -> float:
+        self.move_delay = self.first_delay if not self.moves else 0.05
+        return await super().rotate_to(angle, timeout, abort)
+
+
+def test_a_short_quadrant_dwell_is_not_cut_by_a_long_first_latency() -> None:
+    """two_position at 2 s: 0, then the 0.5 s quadrant at 90, then 180. The 0.4 s latency of
+    the first move must not end the quadrant dwell 0.4 s early (a CI run lost it that way)."""
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": "two_position", "dwell_time": 2.0, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = SlowFirstMoveRig(math.radians(123.4), latitude, arw_deg_per_sqrt_h=0.012)
+    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+    rig.run = run
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
+    )
+    assert outcome.success, outcome.message
+    assert [round(math.degrees(a)) % 360 for a in rig.moves][:2] == [90, 180]
+    assert run.segmenter.dwells[0].duration == pytest.approx(2.0 + 0.4, abs=2 * TICK)  # learnt
+    quadrant = [d for d in run.segmenter.dwells if abs(d.angle - math.pi / 2) < 0.01]
+    assert len(quadrant) == 1 and quadrant[0].duration >= 0.5
+
+
 def test_the_sequence_modules_import_no_ros() -> None:
     code = (
         "import sys; import nfs_ros.orchestration.sequence; "
