@@ -233,7 +233,7 @@ class NorthFinderSystem:
         """
         if self._executor is not None:
             if self.orchestrator is not None and self._thread is not None:
-                self.orchestrator.end_fix(timeout=5.0)
+                self.orchestrator.end_fix(timeout=10.0)  # the move home included
             self._executor.shutdown(timeout_sec=5.0)
             self._executor = None
         if self._thread is not None:

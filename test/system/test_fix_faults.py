@@ -119,7 +119,7 @@ def test_shutdown_mid_fix_closes_the_bag(harness: Harness) -> None:
     thread, answers = call_in_background(harness, dwell_time=5.0)
     wait_measuring(harness, 1)
     harness.system.stop()
-    thread.join(timeout=10.0)  # the fix ended as a cancel does, while callbacks still ran
+    thread.join(timeout=20.0)  # the fix ended as a cancel does, while callbacks still ran
     assert answers and not answers[0].success and "cancelled" in answers[0].message, answers
     bags = sorted(harness.bag_dir.iterdir())
     assert len(bags) == 1
