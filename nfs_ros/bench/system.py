@@ -9,7 +9,9 @@
 - replay: `nfs_ros.bench.system_replay.bench_replay` (replay vs a plain rosbags loop).
 - overhead: each scheme in the simulated system (stage 90°/s, ringing after each stop): (duration -
   planned dwell) / planned dwell, split into motion, settling (measured from the bag: where each
-  dwell starts counting after its stop) and the rest.
+  dwell starts counting after its stop) and the rest; next to it the motion floor: the least
+  time the stage (rate and acceleration limits) needs for the moves of the positions visited,
+  over the planned dwell, the overhead no orchestration can go below.
 """
 
 from __future__ import annotations
@@ -284,11 +286,30 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
                         orchestration_overhead=(fix.duration - planned - moving - settling)
                         / planned,
                     )
+                    floor = motion_floor(np.degrees(fix.positions), system.rig.params)
+                    row.update(motion_floor_s=floor, overhead_floor=floor / planned)
                 rows.append(row)
         finally:
             system.stop()
             context.try_shutdown()
     return rows
+
+
+def motion_floor(positions_deg: Any, stage: Any, start_deg: float = 0.0) -> float:
+    """The least time the moves between the visited positions can take: the shortest way round,
+    each a trapezoid (or triangle) at the stage's rate and acceleration limits, no settling.
+    Divided by the planned dwell, the overhead no orchestration can beat."""
+    rate = float(stage.turntable__max_rate_deg_per_s)
+    accel = float(stage.turntable__acceleration_deg_per_s2)
+    total, here = 0.0, start_deg
+    for angle in positions_deg:
+        d = abs(math.remainder(float(angle) - here, 360.0))
+        if d >= rate * rate / accel:  # accelerate to the rate limit, cruise, brake
+            total += d / rate + rate / accel
+        elif d > 1e-6:  # a triangle, short of the rate limit
+            total += 2 * math.sqrt(d / accel)
+        here = float(angle)
+    return total
 
 
 def _motion_time(bag: Path) -> float:
