@@ -31,7 +31,10 @@ import numpy as np
 
 from nfs_ros.core.schemes import plan
 from nfs_ros.core.types import SCHEMES
+from nfs_ros.sim.world import SimParams
 
+#: the simulated stage's default acceleration, deg/s² (the overhead part can change it)
+STAGE_ACCELERATION = float(SimParams().turntable__acceleration_deg_per_s2)
 TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 5.0, "overhead": 0.10}
 
 
@@ -42,6 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overhead-dwell", type=float, default=30.0, help="s per position")
     parser.add_argument("--schemes", default=",".join(SCHEMES), help="schemes for overhead")
     parser.add_argument("--parts", default="ingestion,replay,overhead", help="which parts to run")
+    parser.add_argument(
+        "--stage-acceleration",
+        type=float,
+        default=STAGE_ACCELERATION,
+        help="overhead: the simulated stage's acceleration, deg/s^2 (its rate stays 90 deg/s)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         _emit(row, args.json)
     if "overhead" in parts:
         schemes = [s.strip() for s in args.schemes.split(",") if s.strip()]
-        for row in bench_overhead(schemes, args.overhead_dwell):
+        for row in bench_overhead(schemes, args.overhead_dwell, args.stage_acceleration):
             rows.append(row)
             _emit(row, args.json)
     return 0
@@ -226,7 +235,11 @@ def _count_drops(bag: Path, fix: Any, rate_hz: int) -> dict[str, Any]:
 # -- overhead ----------------------------------------------------------------------------------
 
 
-def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
+def bench_overhead(
+    schemes: list[str],
+    dwell: float,
+    acceleration: float = STAGE_ACCELERATION,
+) -> list[dict[str, Any]]:
     """Each scheme once in the simulated system; overhead against the planned dwell time."""
     import domain_coordinator
     from nfs_interfaces.srv import FindNorth
@@ -241,7 +254,11 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
         # stream_timeout 5 s: on this shared 2-core machine a stream stalls for 2 s at times
         system = NorthFinderSystem(
             SystemOptions(
-                sim=True, overrides={"orchestrator": {"bag_dir": tmp, "stream_timeout": 5.0}}
+                sim=True,
+                overrides={
+                    "orchestrator": {"bag_dir": tmp, "stream_timeout": 5.0},
+                    "sim": {"sim.turntable.acceleration_deg_per_s2": acceleration},
+                },
             ),
             context=context,
         )
@@ -263,6 +280,7 @@ def bench_overhead(schemes: list[str], dwell: float) -> list[dict[str, Any]]:
                 answer = future.result()
                 planned = _planned_dwell(scheme, dwell, config)
                 row: dict[str, Any] = {"part": "overhead", "scheme": scheme}
+                row["stage_acceleration_deg_per_s2"] = acceleration
                 if answer is None or not answer.success:
                     row["error"] = answer.message if answer is not None else "no answer"
                 else:
