@@ -89,9 +89,14 @@
       # positions of multi_position (range 3 to 72)
       count: 6
     disturbance:
-      # length of the chunks whose means are compared within a dwell, s (range 0.05 to 60)
+      # length of the chunks whose means are compared within a dwell, s (a disturbed chunk and
+      # one either side are cut out) (range 0.05 to 60)
       chunk_time: 1.0
-      # a chunk mean this many sigma from the dwell's other chunks aborts the fix (range 2 to 1000)
+      # a chunk mean this many sigma from the median of the dwell's chunks is disturbed
+      # (range 2 to 1000)
       threshold_sigma: 6.0
-      # a tilt change within a dwell beyond this aborts the fix, deg (range 0 to 10)
+      # a tilt change within a dwell beyond this is disturbed, deg (0: not watched) (range 0 to 10)
       tilt_change_deg: 0.02
+      # disturbed spans cut out of one dwell, each extending it to its planned time; one more
+      # fails the fix (range 0 to 100)
+      retries: 3

@@ -192,6 +192,12 @@ class DwellAccumulator:
         self._pitch = TreeSums()
         self._t_first = math.nan
         self._t_last = math.nan
+        # a dwell in parts (a disturbed span cut out, core.guards): (first, last, n) of the
+        # parts before the current one, and where the current one starts
+        self._parts: list[tuple[float, float, int]] = []
+        self._part_first = math.nan
+        self._part_n0 = 0  # samples before the current part
+        self.cut_samples = 0  # samples cut out (core.guards), for the dwell's cut_time
 
     def add(self, t: float, rate: float) -> None:
         """Add one gyro sample (time in s, rate in rad/s); NaN/inf are refused."""
@@ -199,8 +205,9 @@ class DwellAccumulator:
             raise EstimationError(f"non-finite gyro sample t={t!r} rate={rate!r}")
         self.add_many(np.array([t]), np.array([rate]))
 
-    def add_many(self, t: ArrayLike, rate: ArrayLike) -> None:
-        """Add many samples in order: the same bits as add() of each."""
+    def add_many(self, t: ArrayLike, rate: ArrayLike, *, new_part: bool = False) -> None:
+        """Add many samples in order: the same bits as add() of each. ``new_part``: a span
+        was cut out before these (the dwell's duration counts the parts only)."""
         ts = np.asarray(t, dtype=float).ravel()
         rs = np.asarray(rate, dtype=float).ravel()
         if ts.shape != rs.shape:
@@ -210,7 +217,10 @@ class DwellAccumulator:
         if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(rs))):
             raise EstimationError("non-finite gyro sample in batch")
         if self._rate.n == 0:
-            self._t_first = float(ts[0])
+            self._t_first = self._part_first = float(ts[0])
+        elif new_part:
+            self._parts.append((self._part_first, self._t_last, self._rate.n - self._part_n0))
+            self._part_first, self._part_n0 = float(ts[0]), self._rate.n
         self._t_last = float(ts[-1])
         self._rate.add(rs)
 
@@ -308,6 +318,42 @@ class DwellAccumulator:
         n = self._rate.n
         return math.sqrt(self._rate.mean_m2()[1] / (n - 1)) if n > 1 else math.nan
 
+    @property
+    def parts(self) -> list[tuple[float, float, int]]:
+        """(first stamp, last stamp, samples) of each contiguous part, in order."""
+        if self._rate.n == 0:
+            return []
+        return [*self._parts, (self._part_first, self._t_last, self._rate.n - self._part_n0)]
+
+    def span_and_duration(self) -> tuple[float, float]:
+        """(the samples' mean stamp, the counted duration), s; NaN, 0 when fewer than 2.
+
+        One part of n samples over a span S lasts S·n/(n − 1) (n sample periods); a dwell in
+        parts lasts the sum of its parts (a part of one sample: one period of the others), and
+        its mean stamp is the duration-weighted mean of the parts' mid-stamps.
+        """
+        n = self._rate.n
+        if n < 2:
+            return math.nan, 0.0
+        if not self._parts:
+            span = self._t_last - self._t_first
+            return math.nan, span * n / (n - 1)
+        parts = self.parts
+        spans = sum(last - first for first, last, k in parts if k > 1)
+        intervals = sum(k - 1 for _, _, k in parts if k > 1)
+        period = spans / intervals if intervals else 0.0
+        lengths = [(last - first) * k / (k - 1) if k > 1 else period for first, last, k in parts]
+        total = sum(lengths)
+        mid = sum(
+            w * 0.5 * (first + last) for w, (first, last, _) in zip(lengths, parts, strict=True)
+        )
+        return (mid / total if total > 0.0 else math.nan), total
+
+    @property
+    def duration(self) -> float:
+        """Counted duration so far, s (0 with fewer than 2 samples)."""
+        return self.span_and_duration()[1]
+
     def finish(self, arw_floor: float = 0.0) -> Dwell:
         """Close the dwell.
 
@@ -325,8 +371,7 @@ class DwellAccumulator:
             raise EstimationError(
                 f"dwell at {math.degrees(self.angle):.3f} deg has {n} gyro samples, need >= 2"
             )
-        span = self._t_last - self._t_first
-        duration = span * n / (n - 1)
+        t_mid, duration = self.span_and_duration()
         if not duration > 0.0:
             raise EstimationError("dwell samples do not advance in time")
         mean, m2 = self._rate.mean_m2()
@@ -356,4 +401,7 @@ class DwellAccumulator:
             rate_std=math.sqrt(m2 / (n - 1)),
             role=self.role,
             roll_variance=roll_var,
+            parts=len(self._parts) + 1,
+            t_mid=t_mid,
+            cut_time=self.cut_samples * duration / n,
         )

@@ -186,23 +186,32 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "disturbance.chunk_time",
         1.0,
-        "length of the chunks whose means are compared within a dwell, s",
+        "length of the chunks whose means are compared within a dwell, s (a disturbed chunk "
+        "and one either side are cut out)",
         0.05,
         60.0,
     ),
     ParamSpec(
         "disturbance.threshold_sigma",
         6.0,
-        "a chunk mean this many sigma from the dwell's other chunks aborts the fix",
+        "a chunk mean this many sigma from the median of the dwell's chunks is disturbed",
         2.0,
         1000.0,
     ),
     ParamSpec(
         "disturbance.tilt_change_deg",
         0.02,
-        "a tilt change within a dwell beyond this aborts the fix, deg",
+        "a tilt change within a dwell beyond this is disturbed, deg (0: not watched)",
         0.0,
         10.0,
+    ),
+    ParamSpec(
+        "disturbance.retries",
+        3,
+        "disturbed spans cut out of one dwell, each extending it to its planned time; one more "
+        "fails the fix",
+        0,
+        100,
     ),
     # -- passive mode: observe the streams (bag playback), never move the turntable
     ParamSpec(
@@ -280,6 +289,7 @@ class OrchestratorConfig:
     disturbance_chunk_time: float
     disturbance_threshold_sigma: float
     disturbance_tilt_change_deg: float
+    disturbance_retries: int
     passive: bool
     passive_idle_time: float
     passive_start_timeout: float

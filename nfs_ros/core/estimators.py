@@ -566,11 +566,12 @@ def batch_input(dwells: Sequence[Dwell], latitude: float) -> BatchInput:
     def col(name: str) -> Array:
         return np.array([[float(getattr(d, name)) for d in dwells]])
 
+    spans = np.array([[d.span[0] for d in dwells]]), np.array([[d.span[1] for d in dwells]])
     return BatchInput(
         theta=col("angle"),
         rate=col("mean_rate"),
-        t_start=col("t_start"),
-        t_end=col("t_start") + col("duration"),
+        t_start=spans[0],  # a dwell in parts: the span its error model stands for (Dwell.span)
+        t_end=spans[1],
         rate_var=col("mean_rate_variance"),
         roll=col("roll"),
         pitch=col("pitch"),

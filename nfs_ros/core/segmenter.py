@@ -15,6 +15,7 @@ latencies): they wait in a bounded queue. A closed segment becomes a Dwell once 
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from collections.abc import Callable
@@ -24,6 +25,7 @@ from numpy.typing import ArrayLike
 
 from nfs_ros.core.accumulator import DwellAccumulator
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.guards import Disturbance, DisturbanceCut, DisturbanceRule
 from nfs_ros.core.stamps import StampCheck
 from nfs_ros.core.types import Dwell
 from nfs_ros.errors import EstimationError
@@ -162,11 +164,19 @@ class _Segment:
     """
 
     __slots__ = (
-        "_accumulator", "_bound", "_held", "_held_tilt", "_raw", "_settle", "_started",
-        "angle", "closed", "offered", "settled_at", "t_end", "t_start",
+        "_accumulator", "_bound", "_cut", "_held", "_held_tilt", "_raw", "_rule", "_settle",
+        "_started", "_tilt_clock", "angle", "closed", "offered", "settled_at", "t_end", "t_start",
     )  # fmt: skip
 
-    def __init__(self, t: float, angle: float, settle_time: float, from_data: bool) -> None:
+    def __init__(
+        self,
+        t: float,
+        angle: float,
+        settle_time: float,
+        from_data: bool,
+        rule: DisturbanceRule | None = None,
+        tilt_clock: Callable[[], float | None] = lambda: None,
+    ) -> None:
         self.t_start = t
         self.t_end = t  # stamp of the latest joint state in the segment
         self.angle = angle
@@ -182,12 +192,63 @@ class _Segment:
         # gyro (t, rate) and tilt (t, roll, pitch) samples held until the settle test decides
         self._held: list[tuple[np.ndarray, np.ndarray]] = []
         self._held_tilt: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        # the disturbance test (core.guards), from the settled stamp on; None: no test
+        self._rule = rule
+        self._tilt_clock = tilt_clock
+        self._cut: DisturbanceCut | None = None
 
     @property
     def accumulator(self) -> DwellAccumulator:
         if self._accumulator is None:
             self._accumulator = DwellAccumulator(self.angle)
         return self._accumulator
+
+    @property
+    def cut(self) -> DisturbanceCut | None:
+        """The disturbance test, once the platform settled (None without a rule)."""
+        if self._cut is None and self._rule is not None and self.settled_at is not None:
+            self._cut = DisturbanceCut(
+                self._rule, self.settled_at, self.accumulator, self._tilt_clock
+            )
+        return self._cut
+
+    @property
+    def disturbances(self) -> list[Disturbance]:
+        """The spans cut out of the dwell so far."""
+        return self._cut.disturbances if self._cut is not None else []
+
+    def counted_duration(self) -> float:
+        """Seconds the dwell counts so far, the held samples no verdict cut yet included."""
+        accumulator = self._accumulator
+        cut = self._cut
+        if cut is None:
+            count = self.count
+            if accumulator is None or count < 2:
+                return 0.0
+            return (accumulator.t_last - accumulator.t_first) * count / (count - 1)
+        held = cut.provisional()
+        extra = sum(c[0].size for c in held)
+        counted = self.count
+        if counted >= 2 and accumulator is not None:
+            return accumulator.duration * (counted + extra) / counted
+        if extra < 2:
+            return 0.0
+        first, last = held[0][0][0], held[-1][0][-1]
+        return float(last - first) * extra / (extra - 1)
+
+    def snapshot(self, arw_floor: float) -> Dwell | None:
+        """The dwell as it stands, the held samples no verdict cut yet included (None when
+        fewer than 2 samples)."""
+        cut = self._cut
+        held = cut.provisional() if cut is not None else []
+        if self.count + sum(c[0].size for c in held) < 2:
+            return None
+        accumulator = self.accumulator
+        if held:
+            accumulator = copy.deepcopy(accumulator)
+            for t, rate, after_cut in held:
+                accumulator.add_many(t, rate, new_part=after_cut and accumulator.count > 0)
+        return accumulator.finish(arw_floor)
 
     @property
     def count(self) -> int:
@@ -229,7 +290,11 @@ class _Segment:
         assert at is not None
         first = int(np.searchsorted(t, at, side="left"))
         if first < t.size:
-            self.accumulator.add_many(t[first:], rate[first:])
+            cut = self.cut
+            if cut is not None:
+                cut.offer_rates(t[first:], rate[first:])
+            else:
+                self.accumulator.add_many(t[first:], rate[first:])
 
     def offer_tilt(self, t: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> None:
         """Tilt samples stamped in the segment: counted from where the gyro says settled."""
@@ -239,7 +304,11 @@ class _Segment:
             return
         first = int(np.searchsorted(t, at, side="left"))
         if first < t.size:
-            self.accumulator.add_tilt_many(roll[first:], pitch[first:])
+            cut = self.cut
+            if cut is not None:
+                cut.offer_tilt(t[first:], roll[first:], pitch[first:])
+            else:
+                self.accumulator.add_tilt_many(roll[first:], pitch[first:])
 
     def _decide(self, at: float) -> None:
         """The platform settled at ``at``: count what was held from there on."""
@@ -256,6 +325,10 @@ class _Segment:
         self.flush()
         if self.settled_at is None:
             self._decide(self._bound)
+        cut = self.cut
+        if cut is not None:
+            cut.finish()
+            self.accumulator.cut_samples = cut.cut_samples
 
 
 def _joined(chunks: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
@@ -311,6 +384,7 @@ class DwellSegmenter:
         arw_floor: float = 0.0,
         stamp_gap: float = math.inf,
         settle_from_data: bool = False,
+        disturbance: DisturbanceRule | None = None,
     ) -> None:
         """Start with no data.
 
@@ -327,6 +401,8 @@ class DwellSegmenter:
                 before their stream's latest are dropped (nfs_ros/core/stamps.py, ``stamps``).
             settle_from_data: samples count from where :class:`SettleTest` finds the gyro
                 settled (never later than settle_time).
+            disturbance: cut disturbed spans out of every dwell by this rule
+                (nfs_ros/core/guards.py); None: no test.
         """
         for name, value in (("settle_time", settle_time), ("tolerance", tolerance)):
             if not (math.isfinite(value) and value >= 0.0):
@@ -347,6 +423,8 @@ class DwellSegmenter:
         self._skipped: list[str] = []
         self._closed = False
         self.stamps = StampCheck(stamp_gap)
+        self.disturbance = disturbance
+        self._tilt_routed: float | None = None  # the latest tilt stamp handed to the segments
 
     @classmethod
     def for_config(cls, config: OrchestratorConfig) -> DwellSegmenter:
@@ -359,6 +437,13 @@ class DwellSegmenter:
             arw_floor=errors.arw,
             stamp_gap=config.stream_timeout,
             settle_from_data=config.settle_from_data,
+            disturbance=DisturbanceRule(
+                chunk_time=config.disturbance_chunk_time,
+                threshold_sigma=config.disturbance_threshold_sigma,
+                arw=errors.arw,
+                bias_instability=errors.bias_instability,
+                tilt_change=math.radians(config.disturbance_tilt_change_deg),
+            ),
         )
 
     # -- input ------------------------------------------------------------------------------
@@ -406,19 +491,25 @@ class DwellSegmenter:
                 continue
             if end - start >= shortest:  # NaN (no open segment) compares false
                 if opened is None:
-                    opened = _Segment(start, current, self.settle_time, self.settle_from_data)
+                    opened = self._new_segment(start, current)
                     segments.append(opened)
                 opened.t_end, opened.closed = end, True
             elif opened is not None:
                 segments.pop()
             opened, start, end, current = None, ti, ti, ai
         if opened is None:
-            opened = _Segment(start, current, self.settle_time, self.settle_from_data)
+            opened = self._new_segment(start, current)
             segments.append(opened)
         opened.t_end = end
         self._latest_joint = ts[-1]
         self._drain_pending()
         self._finalize_ready()
+
+    def _new_segment(self, t: float, angle: float) -> _Segment:
+        return _Segment(
+            t, angle, self.settle_time, self.settle_from_data, self.disturbance,
+            lambda: self._tilt_routed,
+        )  # fmt: skip
 
     def feed_rate(self, t: float, rate: float) -> None:
         """One gyro sample (stamp s, rate rad/s), in arrival order."""
@@ -499,20 +590,21 @@ class DwellSegmenter:
 
     @property
     def open_dwell_duration(self) -> float:
-        """Seconds of samples counted so far in the open segment's dwell (0 when none)."""
+        """Seconds of samples counted so far in the open segment's dwell (0 when none); the
+        samples the disturbance test still holds count unless a verdict cut them."""
         segment = self._open_segment()
-        count = segment.count if segment is not None else 0
-        if segment is None or count < 2:
-            return 0.0
-        accumulator = segment.accumulator
-        return (accumulator.t_last - accumulator.t_first) * count / (count - 1)
+        return segment.counted_duration() if segment is not None else 0.0
 
     def snapshot_open_dwell(self) -> Dwell | None:
         """The open segment's dwell as it stands (None when too short); it stays open."""
         segment = self._open_segment()
-        if segment is None or segment.count < 2:
-            return None
-        return segment.accumulator.finish(self._arw_floor)
+        return segment.snapshot(self._arw_floor) if segment is not None else None
+
+    @property
+    def open_disturbances(self) -> list[Disturbance]:
+        """The disturbed spans cut out of the open segment's dwell so far."""
+        segment = self._open_segment()
+        return segment.disturbances if segment is not None else []
 
     @property
     def open_dwell_start(self) -> float | None:
@@ -583,6 +675,9 @@ class DwellSegmenter:
         """Hand each segment the samples stamped within it (t in order)."""
         if t.size == 0:
             return
+        if offer is _Segment.offer_tilt:  # before the offers: their tests wait for the tilt
+            last = float(t[-1])
+            self._tilt_routed = last if self._tilt_routed is None else max(self._tilt_routed, last)
         first = t[0]
         reached = []  # the segments the samples can reach: the last ones
         for segment in reversed(self._segments):

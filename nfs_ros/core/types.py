@@ -36,6 +36,10 @@ class Dwell:
         rate_std: per-sample standard deviation of the rate (rad/s), NaN when unknown.
         role: why the position was visited ("main", "quadrant", "coarse", "fine", "" unknown).
         roll_variance: variance of the mean roll from the data (rad²).
+        parts: contiguous parts of the dwell (more than 1 when disturbed spans were cut out
+            inside it, core.guards).
+        t_mid: mean stamp of the samples of a dwell in parts (s), NaN for one part.
+        cut_time: s of samples cut out of the dwell as disturbed.
     """
 
     angle: float
@@ -51,6 +55,31 @@ class Dwell:
     rate_std: float = math.nan
     role: str = ""
     roll_variance: float = 0.0
+    parts: int = 1
+    t_mid: float = math.nan
+    cut_time: float = 0.0
+
+    @property
+    def span(self) -> tuple[float, float]:
+        """The one contiguous span (start, end) s the error model takes the dwell for.
+
+        One part: [t_start, t_start + duration]. A dwell in parts: the span of its counted
+        duration centred on its samples' mean stamp t_mid. What that keeps exact and what it
+        approximates (docs/theory.md, "A dwell in parts"):
+        - white noise (the noise term): the variance of the mean is N²/T of the counted time
+          T, however the samples are spread: exact;
+        - a linear drift (the drift term and column): the mean of a drift over the samples is
+          its value at their mean stamp, which the centred span has: exact;
+        - bias instability and rate random walk (the correlated part of the drift term): the
+          covariance of a mean over two parts against that over one span of the same length
+          at the same mean time differs by a fraction of the order of gap/correlation time of
+          each component (the components far shorter or far longer than the gap see no
+          difference): an approximation, checked by `./nfs bench bumps`.
+        """
+        if self.parts > 1 and math.isfinite(self.t_mid):
+            half = 0.5 * self.duration
+            return self.t_mid - half, self.t_mid + half
+        return self.t_start, self.t_start + self.duration
 
 
 @dataclass(frozen=True)

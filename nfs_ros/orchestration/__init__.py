@@ -4,7 +4,7 @@ ROS-free (plain Python over the ports; they run under a simulator or a test with
     ports     the Phase of a fix and the small protocols the sequence runs over: the turntable,
               the device streams (and the tick that paces the sequence), the status sink
     requests  a FindNorth request validated against the configuration (FixRequest)
-    run       one fix in progress (FixRun: segmenter, disturbance guard, recorder) and the
+    run       one fix in progress (FixRun: segmenter, recorder) and the
               arrival statistics of a stream (StreamStats)
     guards    the checks that end a fix with a reason (cancel, streams, tilt, disturbance)
     vehicle   a core Fix expressed for the vehicle axis (the boresight applied)

@@ -37,6 +37,8 @@ def north_finder_status(
         status.message = f"last fix failed: {last_failure}"
     elif phase in MEASURING:
         status.message = "measuring, do not move"
+    elif phase is Phase.DISTURBED:
+        status.message = "disturbed, extending the dwell: do not move"
     elif not_yet_received:
         status.message = f"not ready: waiting for {', '.join(not_yet_received)}"
     else:

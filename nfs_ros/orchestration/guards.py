@@ -1,7 +1,8 @@
 """The checks that end a fix with its reason (each raises FixAbortedError; nothing is published).
 
-The disturbance test itself is core (nfs_ros/core/guards.py); a data callback that sees one sets
-``run.failure``, and :func:`check_run` raises it at the sequence's next look.
+The disturbance test itself is core (nfs_ros/core/guards.py), run by the segmenter: it cuts the
+disturbed spans out of a dwell, the sequence extends the dwell, and :func:`check_disturbances`
+ends the fix once a dwell was disturbed more often than ``disturbance.retries`` allows.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import time
 from collections.abc import Callable
 
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.guards import Disturbance
 from nfs_ros.errors import FixAbortedError
 from nfs_ros.orchestration.ports import StreamsPort
 from nfs_ros.orchestration.run import FixRun
@@ -82,4 +84,26 @@ def check_run(
         raise FixAbortedError(
             f"platform tilted {math.degrees(run.max_tilt):.3f} deg, beyond tilt.limit_deg "
             f"{run.config.tilt_limit_deg}"
+        )
+
+
+def check_disturbances(
+    config: OrchestratorConfig, disturbances: list[Disturbance], angle: float, planned: float
+) -> None:
+    """The disturbed spans cut out of the dwell under way (at ``angle`` rad, ``planned`` s):
+    more than ``disturbance.retries`` of them, or one still going on for longer than the
+    planned dwell (the platform does not come back), end the fix."""
+    if not disturbances:
+        return
+    last = disturbances[-1]
+    where = f"the dwell at {math.degrees(angle):.1f} deg"
+    if len(disturbances) > config.disturbance_retries:
+        raise FixAbortedError(
+            f"{where} was disturbed {len(disturbances)} times, beyond disturbance.retries "
+            f"{config.disturbance_retries} (last: {last.reason}): the vehicle moved"
+        )
+    if last.ongoing and last.t_to - last.t_from > max(planned, config.disturbance_chunk_time):
+        raise FixAbortedError(
+            f"{where} has been disturbed for {last.t_to - last.t_from:.1f} s, longer than its "
+            f"planned {planned:g} s ({last.reason}): the vehicle moved"
         )

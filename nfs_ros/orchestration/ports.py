@@ -25,11 +25,12 @@ class Phase(IntEnum):
     DONE = 5
     FAILED = 6
     WAITING = 7  # for the device streams (start-up): idle but not ready, or a request waits
+    DISTURBED = 8  # measuring: a disturbed span was cut out, the dwell is extended
 
     @property
     def label(self) -> str:
-        """The `state_name` of NorthFinderStatus: idle, rotating, ..."""
-        return self.name.lower()
+        """The `state_name` of NorthFinderStatus: idle, rotating, ..., "disturbed, extending"."""
+        return "disturbed, extending" if self is Phase.DISTURBED else self.name.lower()
 
 
 class Feedback(Protocol):

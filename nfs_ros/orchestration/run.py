@@ -12,7 +12,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from nfs_ros.core.config import OrchestratorConfig
-from nfs_ros.core.guards import DisturbanceMonitor
 from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.orchestration.requests import FixRequest
 
@@ -76,7 +75,8 @@ class Recorder(Protocol):
 
 
 class FixRun:
-    """State of one fix in progress: its segmenter, disturbance guard and recorder.
+    """State of one fix in progress: its segmenter (which cuts disturbed spans out of the
+    dwells, nfs_ros/core/guards.py) and recorder.
 
     Fed from the stream callbacks (intake thread) and read by the sequence coroutine, both under
     ``lock``.
@@ -85,22 +85,14 @@ class FixRun:
     def __init__(
         self, config: OrchestratorConfig, request: FixRequest, recorder: Any = None
     ) -> None:
-        errors = config.error_model()
         self.lock = threading.Lock()
         self.config = config
         self.request = request
         self.segmenter = DwellSegmenter.for_config(config)
-        self.monitor = DisturbanceMonitor(
-            chunk_time=config.disturbance_chunk_time,
-            threshold_sigma=config.disturbance_threshold_sigma,
-            arw=errors.arw,
-            bias_instability=errors.bias_instability,
-            tilt_change=math.radians(config.disturbance_tilt_change_deg),
-        )
         self.recorder = recorder  # None once closed (or when not recording)
         self.freeze_stamp: float | None = None  # no raw sample stamped later is recorded
         self.failure: str | None = None  # set by a data callback, raised by the sequence
-        self.monitored_dwell_start: float | None = None
+        self.measuring_from: float | None = None  # where the planned dwell under way counts
         self.max_tilt = 0.0
         self.started = time.monotonic()
         self.stop_reason = ""  # what ended the measuring (core.demand.STOP_*), once it ended
@@ -126,34 +118,14 @@ class FixRun:
         """Remember the first failure a data callback saw (the sequence raises it)."""
         self.failure = self.failure or reason
 
-    def in_monitored_dwell(self, t: float) -> bool:
-        start = self.monitored_dwell_start
-        return start is not None and t >= start
-
     def on_rates(self, t: np.ndarray, rate: np.ndarray, sample_variance: np.ndarray) -> None:
+        """Gyro samples (``sample_variance``, the driver's, is not needed: the segmenter's
+        disturbance test takes the scatter from the samples)."""
         self.segmenter.feed_rates(t, rate)
-        start = self.monitored_dwell_start
-        if start is None or self.failure is not None:
-            return
-        first = int(np.searchsorted(t, start, side="left"))
-        for ti, ri, vi in zip(
-            t[first:].tolist(),
-            rate[first:].tolist(),
-            sample_variance[first:].tolist(),
-            strict=True,
-        ):
-            disturbance = self.monitor.add_rate(ti, ri, vi)
-            if disturbance is not None:
-                self.failure = disturbance.reason
-                return
 
     def on_tilt(self, t: float, roll: float, pitch: float) -> None:
         self.segmenter.feed_tilt(t, roll, pitch)
         self.max_tilt = max(self.max_tilt, abs(roll), abs(pitch))
-        if self.in_monitored_dwell(t) and self.failure is None:
-            disturbance = self.monitor.add_tilt(t, roll, pitch)
-            if disturbance is not None:
-                self.failure = disturbance.reason
 
     def on_joint(self, t: float, angle: float) -> None:
         if self.freeze_stamp is None:  # else the last dwell is over: later moves are not ours

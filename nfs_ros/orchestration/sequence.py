@@ -27,7 +27,12 @@ from nfs_ros.core.estimators import solve, solve_positions
 from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
 from nfs_ros.core.types import Dwell, Fix
 from nfs_ros.errors import FixAbortedError, NfsError
-from nfs_ros.orchestration.guards import check_run, never_received, over_time
+from nfs_ros.orchestration.guards import (
+    check_disturbances,
+    check_run,
+    never_received,
+    over_time,
+)
 from nfs_ros.orchestration.ports import Feedback, Phase, StatusPort, StreamsPort, TurntablePort
 from nfs_ros.orchestration.requests import NAVSAT_SOURCE, NO_LATITUDE
 from nfs_ros.orchestration.run import FixRun
@@ -373,9 +378,8 @@ class FixSequence:
         )
         if not extend:
             report(Phase.ROTATING)
-        with run.lock:  # the disturbance guard watches dwells only, never a move
-            run.monitored_dwell_start = None
-            run.monitor.reset()
+        with run.lock:  # the dwell under way, once the segmenter sees it at the angle reached
+            run.measuring_from = None
         if stay and here is not None:
             reached = here  # already there (the first position, usually): no move, no settling
             await self.streams.tick()
@@ -404,14 +408,19 @@ class FixSequence:
                 start = run.segmenter.open_dwell_start
                 measured = run.segmenter.open_dwell_duration
                 at_target = angle is not None and abs(angle - reached) <= 10 * tolerance
-                if at_target and start is not None and run.monitored_dwell_start is None:
-                    run.monitored_dwell_start = start
-            if run.monitored_dwell_start is not None and measured > 0.0:
-                report(Phase.MEASURING, min(measured, position.dwell))
+                if at_target and start is not None and run.measuring_from is None:
+                    run.measuring_from = start
+                # disturbed spans are cut out of the dwell (core/guards.py): `measured` counts
+                # without them, so the dwell goes on until it holds its planned time again
+                disturbed = (
+                    run.segmenter.open_disturbances if run.measuring_from is not None else []
+                )
+            check_disturbances(config, disturbed, reached, position.dwell)
+            if run.measuring_from is not None and measured > 0.0:
+                phase = Phase.DISTURBED if disturbed else Phase.MEASURING
+                report(phase, min(measured, position.dwell))
                 reason = until() if until is not None else ""
-            if reason or (
-                run.monitored_dwell_start is not None and measured >= position.dwell - lead
-            ):
+            if reason or (run.measuring_from is not None and measured >= position.dwell - lead):
                 break
             await self.streams.tick()
         if not last and not reason:
@@ -477,7 +486,8 @@ class FixSequence:
         """Passive mode: segment whatever the streams show until they fall silent, then solve.
 
         The turntable is never commanded (a bag player, or another process, moves it); the
-        disturbance guard is off since nobody planned the dwells.
+        segmenter cuts disturbed spans out of the dwells, but nothing extends a dwell or counts
+        retries, since nobody planned the dwells.
         """
         config, request = run.config, run.request
         started = time.monotonic()

@@ -8,6 +8,7 @@ import random
 import numpy as np
 import pytest
 
+from nfs_ros.core.guards import DisturbanceRule
 from nfs_ros.core.segmenter import DwellSegmenter, SegmentationError
 
 SETTLE = 0.5
@@ -88,20 +89,33 @@ def test_live_arrival_order_gives_identical_dwells() -> None:
     assert live.dwells == reference.dwells  # bit for bit
 
 
-@pytest.mark.parametrize("settle_from_data", [False, True])
-def test_chunks_of_any_size_give_the_same_bits(settle_from_data: bool) -> None:
+RULE = DisturbanceRule(
+    chunk_time=0.5, threshold_sigma=6.0, arw=0.0, bias_instability=0.0,
+    tilt_change=math.radians(0.02),
+)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("settle_from_data", "bumped"), [(False, False), (True, False), (False, True)]
+)
+def test_chunks_of_any_size_give_the_same_bits(settle_from_data: bool, bumped: bool) -> None:
     """The orchestrator's batches (any size, before or after their joint states) and a whole
-    bag at once go through the same code to the same dwells, to the last bit."""
+    bag at once go through the same code to the same dwells, to the last bit; ``bumped``: with
+    a rate bump in the first dwell and a tilt shove in the second, cut out the same way."""
     t_joint, angle, t_rate, rate = schedule()
     tilt_t = np.arange(0.01, 16.0, 0.1)
     roll = 1e-3 + 1e-6 * np.random.default_rng(2).standard_normal(tilt_t.size)
-    whole = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data)
+    rule = RULE if bumped else None
+    if bumped:
+        rate = rate + np.where((t_rate > 3.0) & (t_rate < 3.2), 1e-4, 0.0)
+        roll = roll + np.where((tilt_t > 9.0) & (tilt_t < 9.5), 1e-3, 0.0)
+    whole = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data, disturbance=rule)
     whole.feed_joints(t_joint, angle)
     whole.feed_tilts(tilt_t, roll, -roll)
     whole.feed_rates(t_rate, rate)
     whole.close()
     rng = np.random.default_rng(5)
-    live = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data)
+    live = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data, disturbance=rule)
     i = j = k = 0
     while i < t_joint.size:  # joint states one by one; samples in random batches around them
         live.feed_joint(float(t_joint[i]), float(angle[i]))
@@ -117,6 +131,19 @@ def test_chunks_of_any_size_give_the_same_bits(settle_from_data: bool) -> None:
     live.close()
     assert len(whole.dwells) == 3
     assert live.dwells == whole.dwells
+    if bumped:
+        first, second, _ = whole.dwells
+        # cut: the chunk of each disturbance and one either side, the dwell in two parts
+        assert (first.parts, second.parts) == (2, 2)
+        assert first.cut_time == pytest.approx(1.5, abs=0.02)
+        assert second.cut_time == pytest.approx(1.5, abs=0.02)
+        assert first.mean_rate == pytest.approx(1e-5, abs=3e-7)  # the bump is not in it
+        assert first.duration == pytest.approx(5.5 - 1.5, abs=0.02)
+        # the error model's span: the counted length, centred on the samples' mean stamp
+        kept = (t_rate >= first.t_start) & (t_rate <= first.t_end)
+        kept &= (t_rate < 2.5) | (t_rate >= 4.0)
+        assert np.mean(t_rate[kept]) == pytest.approx(first.t_mid, abs=0.01)
+        assert first.span[1] - first.span[0] == pytest.approx(first.duration)
 
 
 def test_open_dwell_duration_grows_then_resets_on_move() -> None:

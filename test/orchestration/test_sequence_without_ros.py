@@ -21,7 +21,7 @@ from nfs_ros.errors import ConfigError
 from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
-from nfs_ros.orchestration.sequence import FixSequence
+from nfs_ros.orchestration.sequence import FixOutcome, FixSequence
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -43,6 +43,7 @@ class Rig:
         self.moves: list[float] = []
         self.move_delay = 0.0  # s from rotate_to to the table moving
         self.phases: list[Phase] = []
+        self.bumps: list[tuple[float, float, float]] = []  # (from, to, rad/s) on the rig clock
         self._stats = {name: StreamStats() for name in ("gyro", "tilt", "joint")}
         self._log: list[str] = []
 
@@ -95,6 +96,8 @@ class Rig:
         t = self.t + np.arange(1, n + 1) / GYRO_HZ
         truth = EARTH_RATE * math.cos(self.latitude) * math.cos(self.azimuth - self.theta)
         rate = truth + self.sigma * self.rng.standard_normal(n)
+        for start, end, extra in self.bumps:
+            rate = rate + np.where((t >= start) & (t < end), extra, 0.0)
         self.t = float(t[-1])
         now = time.monotonic()
         for name, count in (("gyro", n), ("tilt", 1), ("joint", 1)):
@@ -217,6 +220,46 @@ def test_a_short_quadrant_dwell_is_not_cut_by_a_long_first_latency() -> None:
     assert run.segmenter.dwells[0].duration == pytest.approx(2.0 + 0.4, abs=2 * TICK)  # learnt
     quadrant = [d for d in run.segmenter.dwells if abs(d.angle - math.pi / 2) < 0.01]
     assert len(quadrant) == 1 and quadrant[0].duration >= 0.5
+
+
+def bumped_fix(retries: int) -> tuple[Rig, FixRun, FixOutcome, list[VehicleFix]]:
+    """four_position, 6 s dwells, chunks of 0.5 s; bumps of 0.2 deg/s for 0.3 s at 1.5 s and
+    4.5 s into the first dwell (the table stands there: it starts at once)."""
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": "four_position", "dwell_time": 6.0, "settle_time": 0.2, "record": False,
+         "disturbance.chunk_time": 0.5, "disturbance.retries": retries}
+    )  # fmt: skip
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    bump = math.radians(0.2)
+    rig.bumps = [(1001.5, 1001.8, bump), (1004.5, 1004.8, -bump)]
+    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+    rig.run = run
+    published: list[VehicleFix] = []
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=published.append, finish=lambda: None)
+    )
+    return rig, run, outcome, published
+
+
+def test_a_bumped_dwell_is_cut_extended_and_the_fix_recovers() -> None:
+    rig, run, outcome, published = bumped_fix(retries=3)
+    assert outcome.success, outcome.message
+    assert Phase.DISTURBED in rig.phases
+    first = run.segmenter.dwells[0]
+    assert first.parts == 3 and first.cut_time >= 2 * 3 * 0.5  # 2 bumps, 3 chunks each
+    assert first.duration >= 6.0 - TICK  # extended: its planned counted time
+    assert all(d.parts == 1 for d in run.segmenter.dwells[1:])
+    error = math.remainder(published[0].azimuth - rig.azimuth, 2 * math.pi)
+    assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
+
+
+def test_disturbances_beyond_the_retries_fail_the_fix_with_the_reason() -> None:
+    rig, _, outcome, published = bumped_fix(retries=1)
+    assert not outcome.success and not published
+    assert "disturbed 2 times, beyond disturbance.retries 1" in outcome.message
+    assert "gyro rate jumped" in outcome.message and "the vehicle moved" in outcome.message
+    assert rig.phases[-1] is Phase.FAILED
 
 
 def test_the_sequence_modules_import_no_ros() -> None:

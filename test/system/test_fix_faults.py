@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
-from system_harness import Harness, wait_until
+from system_harness import Harness, angle_error_deg, wait_until
 
 from nfs_ros.sim.physics import BaseTilt
 
@@ -86,14 +87,30 @@ def test_turntable_stalls(harness: Harness) -> None:
     assert_failed_cleanly(harness, answers[0], "turntable failed to reach")
 
 
-def test_bump_during_a_dwell_aborts(harness: Harness) -> None:
+def test_a_bump_during_a_dwell_is_cut_out_and_the_fix_recovers(harness: Harness) -> None:
+    """The disturbed span is cut out, the dwell extended ("disturbed, extending"), the fix
+    succeeds, and its bag replays to the same fix (the segmenter cuts the same samples)."""
+    from nfs_ros.bag.check import check_bag
+    from nfs_ros.bag.replay import replay
+
     thread, answers = call_in_background(harness, dwell_time=4.0)
     wait_measuring(harness, 1)
-    time.sleep(1.5)  # let the guard see a few quiet chunks first
+    time.sleep(1.5)  # inside the 4 s dwell at position 1
     harness.system.rig.world.bump(math.radians(0.2), 0.3)  # 0.2 deg/s for 0.3 s
-    thread.join(timeout=30.0)
+    thread.join(timeout=60.0)
     assert answers, "no answer"
-    assert_failed_cleanly(harness, answers[0], "the vehicle moved")
+    answer = answers[0]
+    assert not isinstance(answer, BaseException), f"the call itself failed: {answer!r}"
+    assert answer.success, answer.message
+    sigma = math.sqrt(answer.fix.variance)
+    error = angle_error_deg(math.degrees(answer.fix.azimuth), harness.truth_deg)
+    assert abs(error) < 5.0 * math.degrees(sigma), (error, sigma)
+    assert any(s.state_name == "disturbed, extending" for s in list(harness.statuses))
+    bag = answer.message.rsplit("; bag ", 1)[1]
+    again = replay(bag)
+    cut = [d for d in again.dwells if d.cut_time > 0.0]
+    assert len(cut) == 1 and cut[0].duration >= 4.0 - 0.1, again.dwells
+    assert check_bag(Path(bag)).ok
 
 
 def test_busy_request_is_refused(harness: Harness) -> None:
