@@ -157,9 +157,11 @@ def simulated_runs(
     *,
     rate_hz: float,
     tilts: tuple[Array, Array] | None = None,
+    record: bool = False,
 ) -> tuple[FixRun, Array, Array]:
     """``runs`` rigs of one cell (heading γ0, latitude φ, rad) at rest, every source of the
-    setting drawn per run: (the physics runs, the latitude each fix uses, the encoder zeros)."""
+    setting drawn per run: (the physics runs, the latitude each fix uses, the encoder zeros);
+    ``record``: keep the raw streams (runs must be 1)."""
     arw_d, bi_d, rrw_d = GRADES[setting.grade]
     cfg = setting.config()
     d2r = math.radians
@@ -207,6 +209,7 @@ def simulated_runs(
         tilt_scale=rng.standard_normal(r) * 1e-6 * _sigma(setting, "tilt.scale_factor_error_ppm"),
         tilt_repeatability=d2r(_sigma(setting, "tilt.sigma_deg")),
         tilt_mount_yaw=rng.standard_normal(r) * d2r(_sigma(setting, "tilt.misalignment_deg")),
+        record=record,
     )
     lat_used = phi + rng.standard_normal(r) * d2r(_sigma(setting, "latitude_sigma_deg"))
     return run, lat_used, zero

@@ -14,6 +14,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "allan": ("nfs_ros.bench.allan", "Allan deviation speed and memory vs allantools"),
     "faults": ("nfs_ros.bench.faults", "bad requests, files, bags, signals, devices: handled?"),
     "demand": ("nfs_ros.bench.demand", "accuracy on demand: time to a sigma target vs T_min"),
+    "bumps": ("nfs_ros.bench.bumps", "fixes with bumps: disturbed spans cut out, NEES, replay"),
 }
 
 

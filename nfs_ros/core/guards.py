@@ -96,6 +96,7 @@ class DisturbanceCut:
         self._tilt_clock = tilt_clock
         self._blocks: list[_Block] = []  # complete blocks, every one (their means and scatter)
         self._means: list[float] = []
+        self._rate_off: list[int] = []  # indices of the blocks the rate's verdict cut
         self._within: list[float] = []
         self._judged = 0  # blocks with the rate's verdict
         self._released = 0  # blocks counted or cut
@@ -197,6 +198,7 @@ class DisturbanceCut:
             sigma += FLICKER_ALLAN_FACTOR * rule.bias_instability
             z = abs(block.mean - centre) / sigma if sigma > 0.0 else math.inf
             if z > rule.threshold_sigma:
+                self._rate_off.append(block.index)
                 block.off = (
                     f"gyro rate jumped by {z:.1f} sigma "
                     f"({math.degrees(block.mean - centre) * 3600:.3f} deg/h over "
@@ -289,9 +291,7 @@ class DisturbanceCut:
     @property
     def disturbances(self) -> list[Disturbance]:
         """The spans cut so far (disturbed blocks with their margins, merged), in order."""
-        off = sorted(
-            {b.index for b in self._blocks if b.off} | set(self._tilt_off)
-        )
+        off = sorted(set(self._rate_off) | set(self._tilt_off))
         spans: list[Disturbance] = []
         tau, m = self.rule.chunk_time, MARGIN_BLOCKS
         first = last = None
