@@ -31,8 +31,11 @@ from nfs_ros.core.model import FLICKER_ALLAN_FACTOR
 
 #: blocks cut either side of a disturbed one
 MARGIN_BLOCKS = 1
-#: complete blocks before the first verdict (the median needs a majority of quiet blocks)
-FIRST_VERDICT_BLOCKS = 3
+#: complete blocks before the first verdict: the median needs a majority of quiet blocks, so a
+#: bump over two blocks at the start of a dwell is still told from the rest ...
+FIRST_VERDICT_BLOCKS = 5
+#: ... and a dwell that ends with fewer is judged at its end if it has at least this many
+LEAST_VERDICT_BLOCKS = 3
 #: variance of a median of n means against that of one mean, for large n: π/2
 _MEDIAN_EFFICIENCY = math.pi / 2.0
 
@@ -176,18 +179,20 @@ class DisturbanceCut:
 
     def _judge(self, final: bool = False) -> None:
         """The rate's verdict of the complete blocks not judged yet, in order: block j against
-        the median of blocks 0..j (the first ones against the first FIRST_VERDICT_BLOCKS)."""
+        the median of blocks 0..j (the first ones against the first FIRST_VERDICT_BLOCKS, or
+        all there are when the dwell ends before)."""
         blocks = self._blocks
-        if len(blocks) < FIRST_VERDICT_BLOCKS:
-            if final:  # too short a dwell to tell a jump from the rest: the tilt decides
-                self._judged = len(blocks)
+        if len(blocks) < FIRST_VERDICT_BLOCKS and not final:
+            return
+        if len(blocks) < LEAST_VERDICT_BLOCKS:  # too short to tell a jump: the tilt decides
+            self._judged = len(blocks)
             return
         rule = self.rule
         while self._judged < len(blocks):
             j = self._judged
             self._judged += 1
             block = blocks[j]
-            upto = max(j + 1, FIRST_VERDICT_BLOCKS)
+            upto = max(j + 1, min(len(blocks), FIRST_VERDICT_BLOCKS))
             within = np.asarray(self._within[:upto])
             within = within[np.isfinite(within)]
             if within.size == 0 or block.n < 2:

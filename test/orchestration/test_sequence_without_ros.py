@@ -44,6 +44,7 @@ class Rig:
         self.move_delay = 0.0  # s from rotate_to to the table moving
         self.phases: list[Phase] = []
         self.bumps: list[tuple[float, float, float]] = []  # (from, to, rad/s) on the rig clock
+        self.tilt_step = (math.inf, 0.0)  # (from, rad): the platform tilts for good
         self._stats = {name: StreamStats() for name in ("gyro", "tilt", "joint")}
         self._log: list[str] = []
 
@@ -108,7 +109,7 @@ class Rig:
         with run.lock:
             run.on_joint(self.t - span, self.theta)
             run.on_rates(t, rate, np.full(n, self.sigma**2))
-            run.on_tilt(self.t, 0.0, 0.0)
+            run.on_tilt(self.t, self.tilt_step[1] if self.t >= self.tilt_step[0] else 0.0, 0.0)
             run.on_joint(self.t, self.theta)
 
 
@@ -260,6 +261,23 @@ def test_disturbances_beyond_the_retries_fail_the_fix_with_the_reason() -> None:
     assert "disturbed 2 times, beyond disturbance.retries 1" in outcome.message
     assert "gyro rate jumped" in outcome.message and "the vehicle moved" in outcome.message
     assert rig.phases[-1] is Phase.FAILED
+
+
+def test_a_tilt_that_does_not_come_back_fails_the_fix_with_the_reason() -> None:
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": "four_position", "dwell_time": 4.0, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    rig.tilt_step = (1002.0, math.radians(0.05))  # 2 s into the first dwell, beyond 0.02 deg
+    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+    rig.run = run
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
+    )
+    assert not outcome.success
+    assert "has been disturbed for" in outcome.message, outcome.message
+    assert "platform tilt changed by 0.05" in outcome.message
 
 
 def test_the_sequence_modules_import_no_ros() -> None:
