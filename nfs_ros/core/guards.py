@@ -187,28 +187,46 @@ class DisturbanceCut:
         if len(blocks) < LEAST_VERDICT_BLOCKS:  # too short to tell a jump: the tilt decides
             self._judged = len(blocks)
             return
-        rule = self.rule
         while self._judged < len(blocks):
             j = self._judged
             self._judged += 1
-            block = blocks[j]
-            upto = max(j + 1, min(len(blocks), FIRST_VERDICT_BLOCKS))
-            within = np.asarray(self._within[:upto])
-            within = within[np.isfinite(within)]
-            if within.size == 0 or block.n < 2:
-                continue
-            centre = float(np.median(np.asarray(self._means[:upto])))
-            white = max(float(np.median(within)) / block.n, rule.arw**2 / rule.chunk_time)
-            sigma = math.sqrt(white * (1.0 + _MEDIAN_EFFICIENCY / upto))
-            sigma += FLICKER_ALLAN_FACTOR * rule.bias_instability
-            z = abs(block.mean - centre) / sigma if sigma > 0.0 else math.inf
-            if z > rule.threshold_sigma:
-                self._rate_off.append(block.index)
-                block.off = (
-                    f"gyro rate jumped by {z:.1f} sigma "
-                    f"({math.degrees(block.mean - centre) * 3600:.3f} deg/h over "
-                    f"{rule.chunk_time:g} s)"
-                )
+            reason = self._verdict(j, max(j + 1, min(len(blocks), FIRST_VERDICT_BLOCKS)))
+            if reason:
+                self._rate_off.append(blocks[j].index)
+                blocks[j].off = reason
+
+    def _verdict(self, j: int, upto: int) -> str | None:
+        """Block j against the median of blocks 0..upto-1: why it is disturbed, or None."""
+        rule, block = self.rule, self._blocks[j]
+        within = np.asarray(self._within[:upto])
+        within = within[np.isfinite(within)]
+        if within.size == 0 or block.n < 2:
+            return None
+        centre = float(np.median(np.asarray(self._means[:upto])))
+        white = max(float(np.median(within)) / block.n, rule.arw**2 / rule.chunk_time)
+        sigma = math.sqrt(white * (1.0 + _MEDIAN_EFFICIENCY / upto))
+        sigma += FLICKER_ALLAN_FACTOR * rule.bias_instability
+        z = abs(block.mean - centre) / sigma if sigma > 0.0 else math.inf
+        if z <= rule.threshold_sigma:
+            return None
+        return (
+            f"gyro rate jumped by {z:.1f} sigma "
+            f"({math.degrees(block.mean - centre) * 3600:.3f} deg/h over {rule.chunk_time:g} s)"
+        )
+
+    def _suspected(self) -> dict[int, str]:
+        """Blocks not judged yet (the dwell's first ones) that look disturbed against the
+        median of every complete block: for the live sequence's decisions only (to extend the
+        dwell in time); the verdicts that cut are :meth:`_judge`'s."""
+        blocks = self._blocks
+        if self._judged >= len(blocks) or len(blocks) < LEAST_VERDICT_BLOCKS:
+            return {}
+        out = {}
+        for j in range(self._judged, len(blocks)):
+            reason = self._verdict(j, len(blocks))
+            if reason:
+                out[blocks[j].index] = reason + " (provisional)"
+        return out
 
     def _off(self, k: int) -> str | None:
         """Why block k is disturbed (the rate first, then the tilt), None when it is not."""
@@ -223,8 +241,9 @@ class DisturbanceCut:
         rate = blocks[lo].off if lo < len(blocks) and blocks[lo].index == k else None
         return rate or self._tilt_off.get(k)
 
-    def _near_off(self, k: int) -> bool:
-        return any(self._off(j) for j in range(k - MARGIN_BLOCKS, k + MARGIN_BLOCKS + 1))
+    def _near_off(self, k: int, suspected: dict[int, str] | None = None) -> bool:
+        near = range(k - MARGIN_BLOCKS, k + MARGIN_BLOCKS + 1)
+        return any(self._off(j) or (suspected and j in suspected) for j in near)
 
     def _decided_through(self, final: bool) -> int:
         """Blocks up to this index have every verdict they will get."""
@@ -277,17 +296,18 @@ class DisturbanceCut:
     # -- state ------------------------------------------------------------------------------
 
     def provisional(self) -> list[tuple[np.ndarray, np.ndarray, bool]]:
-        """Held gyro samples no verdict cut (yet), as (t, rate, after a cut): what the dwell
-        will count unless a later verdict cuts them."""
+        """Held gyro samples no verdict cut (yet) nor looks disturbed (``_suspected``), as
+        (t, rate, after a cut): what the dwell will count unless a later verdict cuts them."""
         out = []
         gap = self._cut_since_counted
+        suspected = self._suspected()
         for block in self._blocks[self._released :]:
-            if self._near_off(block.index):
+            if self._near_off(block.index, suspected):
                 gap = True
                 continue
             out.append((block.t, block.rate, gap))
             gap = False
-        if self._open and not self._near_off(self._open_index):
+        if self._open and not self._near_off(self._open_index, suspected):
             for t, rate in self._open:
                 out.append((t, rate, gap))
                 gap = False
@@ -295,8 +315,10 @@ class DisturbanceCut:
 
     @property
     def disturbances(self) -> list[Disturbance]:
-        """The spans cut so far (disturbed blocks with their margins, merged), in order."""
-        off = sorted(set(self._rate_off) | set(self._tilt_off))
+        """The spans cut so far (disturbed blocks with their margins, merged), in order, with
+        the dwell's first blocks that look disturbed before their verdict."""
+        suspected = self._suspected()
+        off = sorted(set(self._rate_off) | set(self._tilt_off) | set(suspected))
         spans: list[Disturbance] = []
         tau, m = self.rule.chunk_time, MARGIN_BLOCKS
         first = last = None
@@ -317,5 +339,5 @@ class DisturbanceCut:
                 )
             if k is not None:
                 first = last = k
-                reason = self._off(k) or ""
+                reason = self._off(k) or suspected.get(k, "")
         return spans
