@@ -44,6 +44,7 @@ DEFAULT_CHUNK_BYTES = 256 * 1024
 DEFAULT_FLUSH_PERIOD = 1.0  # s
 _MESSAGE_RECORD = 9 + 22  # MCAP message record: header + channel, sequence and two times
 _NEVER = 1 << 62  # chunk size given to mcap's Writer: chunks are closed by us only
+_PLACEHOLDER = 7_395_028_164_000_000_000  # + i: the i-th number of a metadata.yaml template
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,8 @@ class BagRecorder:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._topics: dict[str, RecordedTopic] = {}
+        #: metadata.yaml with placeholders for its numbers, by (final, number of topics)
+        self._metadata_templates: dict[tuple[bool, int], tuple[str, dict[str, int]]] = {}
         self._counts: dict[str, int] = {}  # on disk (in closed chunks)
         self._pending: dict[str, int] = {}  # in the open chunk
         self._pending_bytes = 0
@@ -350,8 +353,31 @@ class BagRecorder:
     def _metadata_text(self, final: bool) -> str:
         """metadata.yaml describing what is on disk now (rosbag2 version 9 layout)."""
         count = sum(self._counts.values())
-        start = int(self._first_ns) if count else 0
-        duration = int(self._last_ns - self._first_ns) if count else 0
+        numbers = {
+            "start": int(self._first_ns) if count else 0,
+            "duration": int(self._last_ns - self._first_ns) if count else 0,
+            "count": count,
+            **{f"topic {i}": self._counts[t] for i, t in enumerate(self._topics)},
+        }
+        # It is rewritten after every chunk and only its numbers change: the YAML is made once
+        # with a placeholder for each number (the dump cost 6 ms, ~1 % of a core at 1 kHz)
+        key = (final, len(self._topics))
+        template = self._metadata_templates.get(key)
+        if template is None:
+            placeholders = {name: _PLACEHOLDER + i for i, name in enumerate(numbers)}
+            text = self._metadata_yaml(final, placeholders)
+            if all(text.count(str(p)) == (1 if n.startswith("topic") else 2)
+                   for n, p in placeholders.items()):  # fmt: skip
+                template = self._metadata_templates[key] = (text, placeholders)
+            else:  # a placeholder's digits elsewhere in the text (never seen): no template
+                return self._metadata_yaml(final, numbers)
+        text, placeholders = template
+        for name, placeholder in placeholders.items():
+            text = text.replace(str(placeholder), str(numbers[name]))
+        return text
+
+    def _metadata_yaml(self, final: bool, numbers: Mapping[str, int]) -> str:
+        start, duration, count = numbers["start"], numbers["duration"], numbers["count"]
         custom = dict(self.custom_data)
         custom[RECORDING_KEY] = "complete" if final else "in progress (killed if this remains)"
         info = {
@@ -369,9 +395,9 @@ class BagRecorder:
                         "offered_qos_profiles": _qos_list(t.qos),
                         "type_description_hash": t.type_hash,
                     },
-                    "message_count": self._counts[t.topic],
+                    "message_count": numbers[f"topic {i}"],
                 }
-                for t in self._topics.values()
+                for i, t in enumerate(self._topics.values())
             ],
             "compression_format": "",
             "compression_mode": "",
@@ -393,6 +419,18 @@ class BagRecorder:
         tmp = self.path / "metadata.yaml.tmp"
         tmp.write_text(self._metadata_text(final), encoding="utf-8")
         tmp.replace(self.path / "metadata.yaml")
+
+
+def prepare() -> None:
+    """Import and build what a first recording needs (mcap's writer, rosbags' metadata dumper,
+    the typestore: ~0.8 s of CPU), e.g. while a node configures, so that its first recording
+    does not spend it while 1 kHz streams arrive. Later recorders reuse it all."""
+    import yaml  # noqa: F401
+    from mcap.writer import Writer  # noqa: F401
+    from rosbags.rosbag2.metadata import dump_qos_v9  # noqa: F401
+
+    nfs_typestore()
+    _library()
 
 
 def _library() -> str:

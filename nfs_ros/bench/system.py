@@ -3,8 +3,9 @@
 - ingestion: the simulated rig and the real drivers in one process (`./nfs bringup --sim
   --nodes ...`), the orchestrator alone in another, a long four-position fix at 1000 Hz with
   recording on. Dropped samples are counted in the fix's own bag (every sample the orchestrator
-  received is recorded): expected = span x rate, against the count, per dwell; the drivers'
-  sequence-gap counter adds what the device -> driver link lost. CPU and peak RSS are the
+  received is recorded) as whole-period gaps of the stamps; the driver's sequence-gap counter
+  says what the device -> driver link lost, the orchestrator's `lost in transport` what DDS
+  lost between the driver and the orchestrator. CPU and peak RSS are the
   orchestrator process's own.
 - replay: `nfs_ros.bench.system_replay.bench_replay` (replay vs a plain rosbags loop).
 - overhead: each scheme in the simulated system (stage 90°/s, ringing after each stop): (duration -
@@ -141,6 +142,8 @@ def bench_ingestion(duration: float, rate_hz: int = 1000) -> dict[str, Any]:
         **counted,
         "driver_lost_samples": int(driver.get("lost_samples", "-1")),
         "driver_crc_errors": int(driver.get("crc_errors", "-1")),
+        # driver -> orchestrator over DDS: publication sequence-number gaps seen by its intake
+        "lost_in_transport": int(driver.get("orchestrator_lost_in_transport", "-1")),
         "target_dropped": TARGETS["dropped"],
         "orchestrator_cpu_percent": 100.0 * cpu / wall,
         "target_cpu_percent": TARGETS["orchestrator_cpu_percent"],
@@ -176,6 +179,9 @@ def _ingest_fix(
             for status in msg.status:
                 if "/gyro_driver:" in status.name:  # "/NAMESPACE/gyro_driver: ..."
                     driver.update({kv.key: kv.value for kv in status.values})
+                if "/orchestrator:" in status.name:  # its intake's count, beside the driver's
+                    lost = {kv.key: kv.value for kv in status.values}.get("gyro lost in transport")
+                    driver["orchestrator_lost_in_transport"] = lost or "-1"
 
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 50)
         time.sleep(3.0)  # every stream flowing before the fix

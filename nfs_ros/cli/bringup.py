@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import threading
 from pathlib import Path
@@ -61,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     try:
         system.start()
+        # as each node's own main() does (nodes/lifecycle.py): full collections walk every
+        # object of rclpy, numpy, ..., stalling the streams; what start-up made is not garbage
+        gc.freeze()
         where = "simulated devices" if args.sim else "the configured ports"
         print(f"nfs bringup: running in /{args.namespace} on {where}; Ctrl-C stops", flush=True)
         while not stop.wait(0.5):

@@ -36,7 +36,7 @@ from nfs_ros.orchestration.diagnostics import north_finder_status
 from nfs_ros.orchestration.guards import check_streams, never_received
 from nfs_ros.orchestration.outputs import FixOutputs
 from nfs_ros.orchestration.ports import Feedback, Phase
-from nfs_ros.orchestration.recording import close_recorder, open_recorder
+from nfs_ros.orchestration.recording import close_recorder, open_recorder, prepare_recording
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun
 from nfs_ros.orchestration.sequence import FixSequence, never
@@ -140,6 +140,7 @@ class Orchestrator(ManagedNode):
             ],
         )
         streams.start()
+        prepare_recording(self.config, f"{self.get_name()}-bag-prepare")
         self.get_logger().info(
             f"configured: scheme {self.config.scheme}, dwell {self.config.dwell_time} s, "
             f"recording {'on' if self.config.record else 'off'}"

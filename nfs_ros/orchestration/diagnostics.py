@@ -55,6 +55,9 @@ def north_finder_status(
         values.append(KeyValue(key=f"{stream} rate (Hz)", value=f"{stats.rate_hz:.1f}"))
         values.append(KeyValue(key=f"{stream} messages", value=str(stats.count)))
         values.append(
+            KeyValue(key=f"{stream} lost in transport", value=str(stats.lost_in_transport))
+        )
+        values.append(
             KeyValue(
                 key=f"{stream} silent (s)",
                 value="never" if math.isinf(silent) else f"{silent:.2f}",

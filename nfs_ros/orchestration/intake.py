@@ -21,18 +21,31 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 WAIT_TIMEOUT_NS = 100_000_000  # wake at least every 100 ms to notice a stop request
-# After a drain, let messages gather this long: one wake-up per ~10 gyro samples instead of per
-# DDS delivery. The subscriptions' deep history (STREAM_QOS, 2 s at 1 kHz) holds them meanwhile.
-GATHER_PERIOD = 0.01  # s
+# After a drain, let messages gather this long: one wake-up per ~20 gyro samples instead of per
+# DDS delivery (half the wake-ups, decodes and segmenter calls of 10 ms; the sequence looks at
+# the data every 100 ms anyway). The subscriptions' deep history (STREAM_QOS, 2 s at 1 kHz)
+# holds them meanwhile.
+GATHER_PERIOD = 0.02  # s
 MAX_BATCH = 5000  # messages taken from one subscription before the others get their turn
+
+
+def _ignore(_missing: int) -> None:
+    pass
 
 
 @dataclass(frozen=True)
 class IntakeStream:
-    """A raw subscription and the handler that takes its messages in batches."""
+    """A raw subscription and the handler that takes its messages in batches.
+
+    ``missed`` is told how many messages the publisher sent that never arrived (gaps in the
+    DDS publication sequence numbers: lost between its writer and this reader, e.g. a history
+    overflowed while this process was starved). One publisher per topic is assumed: numbers
+    that go back (a restarted publisher) start the count anew.
+    """
 
     subscription: Subscription
     handler: Callable[[list[bytes]], None]
+    missed: Callable[[int], None] = _ignore
 
 
 class StreamIntake:
@@ -47,6 +60,7 @@ class StreamIntake:
         self._stop = threading.Event()
         self._wake = GuardCondition(None, None, context=node.context)
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._last_sequence = [0] * len(self._streams)  # publication sequence numbers
 
     def start(self) -> None:
         self._thread.start()
@@ -77,19 +91,28 @@ class StreamIntake:
                 if self._stop.is_set():
                     return
                 ready = wait_set.get_ready_entities("subscription")
-                for stream in self._streams:
+                for index, stream in enumerate(self._streams):
                     if stream.subscription.handle.pointer in ready:
-                        self._drain(stream)
+                        self._drain(index, stream)
             self._stop.wait(GATHER_PERIOD)
 
-    def _drain(self, stream: IntakeStream) -> None:
+    def _drain(self, index: int, stream: IntakeStream) -> None:
         handle = stream.subscription.handle
         batch: list[bytes] = []
+        last = self._last_sequence[index]
+        missing = 0
         while len(batch) < MAX_BATCH:
             taken = handle.take_message(stream.subscription.msg_type, True)
             if taken is None:
                 break
             batch.append(taken[0])
+            sequence = taken[1].get("publication_sequence_number") or 0
+            if sequence > last + 1 and last:
+                missing += sequence - last - 1
+            last = sequence
+        self._last_sequence[index] = last
+        if missing:
+            stream.missed(missing)
         if not batch:
             return
         try:

@@ -8,6 +8,7 @@ nfs_ros/bag/provenance.py), so that `./nfs replay BAG` reproduces it without `--
 from __future__ import annotations
 
 import math
+import threading
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,20 @@ from nfs_ros.nodes.qos import LATCHED_QOS, STREAM_QOS
 from nfs_ros.orchestration.requests import FixRequest
 from nfs_ros.orchestration.run import FixRun
 from nfs_ros.orchestration.streams import StreamInputs
+
+
+def prepare_recording(config: OrchestratorConfig, name: str) -> None:
+    """With `record` on: what the first bag needs is built in the background now (configure),
+    not in the first fix (nfs_ros.bag.recorder.prepare)."""
+    if not config.record:
+        return
+
+    def prepare() -> None:
+        from nfs_ros.bag.recorder import prepare
+
+        prepare()
+
+    threading.Thread(target=prepare, name=name, daemon=True).start()
 
 
 def open_recorder(

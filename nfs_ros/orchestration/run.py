@@ -35,6 +35,8 @@ class StreamStats:
     window_count: int = 0
     rate_hz: float = 0.0
     decode_errors: int = 0
+    #: messages the publisher sent that never arrived (DDS sequence-number gaps, intake.py)
+    lost_in_transport: int = 0
     #: the samples' clock (stamp s, or arrival s) at the newest sample and at the window start
     clock: float = math.nan
     window_start: float = math.nan

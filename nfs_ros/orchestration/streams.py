@@ -1,8 +1,8 @@
 """The orchestrator's inputs: the device streams on an intake thread, decoded into the fix run.
 
 Data path (per sample, kept short): raw CDR from the subscriptions -> decoded stamp and value ->
-the run's recorder (bytes as received) and its DwellSegmenter / DisturbanceMonitor. Implements
-the sequence's StreamsPort (ports.py).
+the run's recorder (bytes as received) and its DwellSegmenter. Implements the sequence's
+StreamsPort (ports.py).
 """
 
 from __future__ import annotations
@@ -86,9 +86,9 @@ class StreamInputs:
         self._intake = StreamIntake(
             node,
             [
-                IntakeStream(self.gyro_sub, self._on_gyro),
-                IntakeStream(self.tilt_sub, one_by_one(self._on_tilt)),
-                IntakeStream(self.joint_sub, one_by_one(self._on_joint)),
+                IntakeStream(self.gyro_sub, self._on_gyro, self._missed("gyro")),
+                IntakeStream(self.tilt_sub, one_by_one(self._on_tilt), self._missed("tilt")),
+                IntakeStream(self.joint_sub, one_by_one(self._on_joint), self._missed("joint")),
                 IntakeStream(self.navsat_sub, one_by_one(self._on_navsat)),
             ],
             name=f"{node.get_name()}-intake",
@@ -140,6 +140,19 @@ class StreamInputs:
             self._node.destroy_subscription(subscription)
 
     # -- data callbacks (short: decode, record, feed) --------------------------------------------
+
+    def _missed(self, name: str) -> Callable[[int], None]:
+        stats = self._stats[name]
+
+        def missed(count: int) -> None:
+            stats.lost_in_transport += count
+            self._node.get_logger().warning(
+                f"{name}: {count} message(s) lost between the publisher and this node "
+                f"({stats.lost_in_transport} so far)",
+                throttle_duration_sec=10.0,
+            )
+
+        return missed
 
     def _on_gyro(self, batch: list[bytes]) -> None:
         """A batch of raw gyro/rate messages: decode the three fields the solver needs."""

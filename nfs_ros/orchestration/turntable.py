@@ -1,5 +1,5 @@
 """The sequence's turntable (`turntable/rotate` and `turntable/stop` clients) and its pace (a
-20 Hz tick), for ROS.
+10 Hz tick), for ROS.
 
 Both are awaited from the sequence coroutine on the node's executor: nothing blocks a thread. A
 move that must end early (a cancel, ``max_fix_time``) calls `turntable/stop` (std_srvs/Trigger,
@@ -8,6 +8,7 @@ the stage's stop command) at once instead of waiting for the move to finish.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -15,19 +16,24 @@ from collections.abc import Callable
 
 from nfs_interfaces.srv import Rotate
 from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from nfs_ros.errors import FixAbortedError
 
-TICK_PERIOD = 0.05  # s, how often the sequence looks at its state
+# s, how often the sequence looks at its state. Each tick is a round of the node's executor (its
+# wait set rebuilt over some 40 entities, ~1 ms of Python): 20 Hz cost 2-3 % of a core. A move's
+# answer wakes the sequence at once (Ticker.wake), so only dwell ends and cancels wait for a tick.
+TICK_PERIOD = 0.1
 ANSWER_MARGIN = 2.0  # s beyond the move's own timeout before a silent turntable is given up
 STOP_TIMEOUT = 2.0  # s to wait for `turntable/stop` to answer
 
 
 class Ticker:
-    """``await ticker.tick()`` resumes at the next period of a timer of the node."""
+    """``await ticker.tick()`` resumes at the next period of a timer of the node, or at
+    :meth:`wake`. The timer stops while nobody waits (an idle node costs no executor rounds)."""
 
     def __init__(self, node: Node, group: CallbackGroup, period: float = TICK_PERIOD) -> None:
         self._lock = threading.Lock()
@@ -38,11 +44,31 @@ class Ticker:
         future = Future()
         with self._lock:
             self._waiters.append(future)
+            with contextlib.suppress(InvalidHandle):  # destroyed: the node is going away
+                if self.timer.is_canceled():
+                    self.timer.reset()
         await future
 
+    def wake(self) -> None:
+        """Resume the waiters now (something they wait for happened). Call it from a callback
+        of the node's executor (its next round resumes them)."""
+        self._resume(self._take_waiters())
+
     def _on_tick(self) -> None:
+        waiters = self._take_waiters()
+        if not waiters:  # a whole period without a waiter: idle until the next tick()
+            with self._lock, contextlib.suppress(InvalidHandle):
+                if not self._waiters:
+                    self.timer.cancel()
+        self._resume(waiters)
+
+    def _take_waiters(self) -> list[Future]:
         with self._lock:
             waiters, self._waiters = self._waiters, []
+        return waiters
+
+    @staticmethod
+    def _resume(waiters: list[Future]) -> None:
         for future in waiters:
             if not future.done():
                 future.set_result(None)
@@ -79,6 +105,7 @@ class RotateClient:
         future = self._client.call_async(
             Rotate.Request(angle=angle, relative=False, timeout=timeout)
         )
+        future.add_done_callback(lambda _answer: self._ticker.wake())
         limit = timeout + ANSWER_MARGIN
         deadline = time.monotonic() + limit
         while not future.done():
@@ -110,6 +137,7 @@ class RotateClient:
         if not self._stop.service_is_ready():
             return "turntable/stop not available, the move runs to its end"
         future = self._stop.call_async(Trigger.Request())
+        future.add_done_callback(lambda _answer: self._ticker.wake())
         deadline = time.monotonic() + STOP_TIMEOUT
         while not future.done():
             if time.monotonic() > deadline:

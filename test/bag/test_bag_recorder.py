@@ -118,6 +118,40 @@ def test_offered_qos_is_in_metadata_and_mcap(tmp_path: Path) -> None:
         assert ext["/nfs/heading"].offered_qos_profiles[0].depth == 1
 
 
+def test_metadata_rewritten_per_chunk_is_what_a_fresh_dump_of_it_gives(tmp_path: Path) -> None:
+    """metadata.yaml is made from a template with placeholders for its numbers: the text after
+    each chunk (and at close) is exactly libyaml's dump of what it says, with the counts on
+    disk."""
+    from nfs_ros.bag.recorder import _yaml
+
+    path = tmp_path / "bag"
+    with BagRecorder(path, chunk_bytes=4096, custom_data={"nfs_ros.test": "a: [1, 2]"}) as bag:
+        bag.add_topic("/nfs/gyro/rate", IMU_TYPE, qos=[_sensor_qos()])
+        bag.add_topic("/nfs/turntable/joint_states", JOINT_STATE_TYPE, qos=[_sensor_qos()])
+        seen: list[str] = []
+        for i in range(40):  # several chunks of ~12 messages
+            bag.write("/nfs/gyro/rate", _imu(10**18 + i * 10**6, 1e-5), 10**18 + i * 10**6)
+            text = (path / "metadata.yaml").read_text()
+            if text not in seen[-1:]:
+                seen.append(text)
+        bag.write("/nfs/turntable/joint_states", _joint(10**18, 0.5), 10**18 + 5)
+    seen.append((path / "metadata.yaml").read_text())
+    assert len(seen) >= 4  # the first, some chunks, the final one
+    for text in seen:
+        assert text == _yaml(yaml.safe_load(text))
+    meta = yaml.safe_load(seen[-1])["rosbag2_bagfile_information"]
+    counts = {
+        t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]
+    }
+    assert counts == {"/nfs/gyro/rate": 40, "/nfs/turntable/joint_states": 1}
+    assert meta["message_count"] == meta["files"][0]["message_count"] == 41
+    assert meta["starting_time"]["nanoseconds_since_epoch"] == 10**18
+    assert meta["duration"]["nanoseconds"] == 39 * 10**6
+    assert meta["custom_data"]["nfs_ros.test"] == "a: [1, 2]"
+    middle = yaml.safe_load(seen[1])["rosbag2_bagfile_information"]
+    assert 0 < middle["message_count"] < 40
+
+
 def test_closed_on_exception_and_close_is_idempotent(tmp_path: Path) -> None:
     path = tmp_path / "bag"
     with pytest.raises(RuntimeError), BagRecorder(path) as bag:
