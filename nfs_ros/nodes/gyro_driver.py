@@ -39,6 +39,9 @@ from nfs_ros.protocols.sample_clock import (
 from nfs_ros.transport.serial_port import SerialTransport
 
 PROTOCOLS = ("kvh_dsp1760",)
+#: After configuration commands, how long frames wait for the device's invalid-flagged marker
+#: frames before the stream is taken as configured anyway, s.
+CONFIG_MARKER_WAIT_S = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +77,8 @@ class GyroDriver(SerialDriverNode):
         self._lock = threading.Lock()
         self._msg: RateMessage | None = None
         self.invalid_frames = 0
+        self.stale_frames = 0
+        self._marker_deadline: float | None = None
         self._sample_clock: SampleClock | None = None
         self._wall = WallClockMap()
 
@@ -130,6 +135,10 @@ class GyroDriver(SerialDriverNode):
             self._decoder.reset_sequence()
             if self._sample_clock is not None:
                 self._sample_clock.reset()  # the device may have restarted: its counter with it
+            configuring = self.config is not None and self.config.configure_device
+            self._marker_deadline = (
+                time.monotonic() + CONFIG_MARKER_WAIT_S if configuring else None
+            )
         if self.config is not None and self.config.configure_device:
             for cmd in kvh.configuration_sequence(self.config.output):
                 transport.write(cmd)
@@ -139,7 +148,7 @@ class GyroDriver(SerialDriverNode):
         if cfg is None or clock is None:
             return
         with self._lock:
-            frames = self._decoder.feed(data)
+            frames = self._configured(self._decoder.feed(data), t_monotonic, cfg.output.axis)
             if not frames:
                 return
             # every frame takes its slot (an invalid one leaves a gap in the published stream)
@@ -163,6 +172,30 @@ class GyroDriver(SerialDriverNode):
             self.publish_failed(exc)
         self.count_published(published)
 
+    def _configured(self, frames: list[kvh.KvhFrame], t: float, axis: int) -> list[kvh.KvhFrame]:
+        """``frames`` from the configured stream on (call under the lock).
+
+        After the configuration commands the device first sends what it had queued with its old
+        settings (another data rate and schedule, maybe other units), then the frames it flags
+        invalid after a configuration (or a power-up): frames before those are stale (counted,
+        not published), and until the sample clock has locked each such marker restarts its
+        acquisition, so that it anchors on the configured stream, not on the old schedule.
+        """
+        clock = self._sample_clock
+        if clock is None:
+            return frames
+        if self._marker_deadline is not None:
+            first = next((i for i, f in enumerate(frames) if not f.axis_valid(axis)), None)
+            if first is None and t < self._marker_deadline:
+                self.stale_frames += len(frames)
+                return []
+            self.stale_frames += first or 0
+            frames = frames[first or 0 :]
+            self._marker_deadline = None
+        if not clock.locked and any(not f.axis_valid(axis) for f in frames):
+            clock.reset()
+        return frames
+
     def diagnostic_values(self) -> dict[str, object]:
         d = self._decoder
         return {
@@ -173,6 +206,7 @@ class GyroDriver(SerialDriverNode):
             "sequence_gaps": d.sequence_gaps,
             "lost_samples": d.lost_samples,
             "invalid_frames": self.invalid_frames,
+            "stale_frames": self.stale_frames,
             **clock_values(self._sample_clock, self._wall),
         }
 

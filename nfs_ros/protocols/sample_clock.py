@@ -3,29 +3,37 @@
 Pure code (no rclpy, no serial). A serial device samples on its own crystal; the host only sees
 when the bytes arrive, late by a latency that varies (USB polling, the tty, a busy reader). The
 clock here stamps sample ``k`` at ``T0 + k·P``: evenly spaced by the device's period ``P``, so a
-dropped frame (its counter skips) leaves a gap instead of shifting the following stamps.
+dropped frame (its counter skips) leaves a gap of whole periods instead of shifting the stamps.
 
-The model is anchored to the host by the *earliest* arrivals: over each window (``window_s``) the
-smallest residual ``arrival − stamp`` of a read chunk's last frame (the frame read closest to its
-writing) is the model's phase error against the link's minimum latency. A second-order loop
-corrects it: the phase is slewed (at most ``max_slew_ppm`` of the period per sample, so the
-spacing never jumps) and the period is trimmed (the device's crystal error, bounded by
-``max_drift_ppm`` around the nominal period). The stamps therefore track the device's sample
-times plus the link's minimum latency (at least the frame's transmission time), with a bounded
-error:
+Arrival = sample time + latency, and the latency is never below the link's floor; a late arrival
+says nothing about the sample time. So the anchor is the *lower envelope* of the arrivals: over
+each window (``window_s``) the earliest arrival against the nominal grid is one point, and the
+lower convex hull of the last ``history`` windows' points gives the line ``T0 + k·P`` that no
+arrival precedes (its slope: the crystal's error, bounded by ``max_drift_ppm``; the hull edge under
+the points' mean, the line closest to them from below). The stamps follow that line smoothly:
 
-- acquisition (two windows of at most 1 s): the phase steps to the first window's earliest
-  arrival, then the period is set from the second window's phase error (and the phase steps
-  again); the stamps of these first seconds are not yet evenly spaced;
+- acquisition (the first 2 s): the phase steps to its earliest arrival; the stamps
+  of that window are not yet evenly spaced (``locked`` turns true after it);
+- then the stamps are only ever *slewed* toward the line (at most ``max_slew_ppm`` of the period
+  per sample) and their period follows the line's slope (by at most ``_TRIM_PPM`` per window). A
+  late arrival lies above the hull and moves nothing; an arrival earlier than its stamp lowers the
+  hull, and the stamps slew back to it: no spacing differs from the period by more than those
+  bounds;
 - dropped frames: the counter says how many; stamps leave that gap, the spacing is unchanged;
-- an outage longer than half the counter's cycle (64 frames for the KVH's 0..127) where the
-  counter jumped: the number of lost frames is the counter's alias nearest to the elapsed host
-  time (a counter that continues without a jump is no loss, however late the frames come);
-- a chunk that arrives before its stamp by more than ``reanchor_s``, or ten windows in a row whose
-  earliest arrival is later than the stamps by more: the clock re-anchors (one phase step,
-  counted); smaller errors are slewed;
-- a device without a counter (``counter_modulus`` 0): the index comes from the elapsed host time
-  rounded to whole periods, which is right while the latency varies by less than half a period.
+- an outage longer than the counter's cycle (128 frames for the KVH's 0..127) where the counter
+  jumped: the lost frames are the counter's largest alias whose stamp is not after the arrival
+  (by more than ``reanchor_s``); a counter that continues without a jump is no loss, however late
+  the frames come;
+- a device without a counter (``counter_modulus`` 0): the index is the elapsed host time in whole
+  periods, rounded down (with ``reanchor_s`` of tolerance): a report late by up to a period less
+  that tolerance is late, not a loss;
+- a silence longer than ``_OUTAGE_NS`` (1 s; the device may have restarted, its counter with
+  it): the index still comes from the counter, and the phase is acquired anew as at the start
+  (``locked`` is false for those 2 s; if the device did not restart, the step is nil);
+- a gross error (a device that restarted its counter, a wrong alias): a chunk arriving more than
+  ``reanchor_s`` before its stamp, or ``_LATE_WINDOWS`` windows in a row whose earliest arrival is
+  later than the stamps by more, re-anchor the clock (one phase step, counted; the hull starts
+  anew).
 
 Host clock steps are not seen here: feed monotonic arrival times and map them to the wall clock
 outside (the drivers do, and count the steps).
@@ -33,7 +41,9 @@ outside (the drivers do, and count the steps).
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -45,43 +55,48 @@ class SampleClockConfig:
     Attributes:
         rate_hz: the device's configured sample rate.
         counter_modulus: the frame counter's cycle (128 for the KVH's 0..127); 0: no counter.
-        window_s: how often the phase and period are re-estimated (device time; the first
-            window, the acquisition, is at most 1 s).
+        window_s: how often the envelope gets a point and the stamps are corrected (device
+            time; the acquisition takes 2 s).
+        history: windows whose earliest arrivals make the envelope (the slope's baseline).
         max_drift_ppm: bound on the period's correction around the nominal (crystal tolerance).
         max_slew_ppm: bound on the phase correction per sample, in ppm of the period.
-        reanchor_s: a phase error beyond this makes the clock re-anchor (step) instead of slew
-            (at once when the stamps run ahead of the arrivals, after ten windows when behind).
+        reanchor_s: a phase error beyond this is gross: the clock re-anchors (steps) instead of
+            slewing (at once when the stamps run ahead of the arrivals, after 30 windows when
+            behind); also the tolerance of the index inferred from the elapsed time.
     """
 
     rate_hz: float
     counter_modulus: int = 0
     window_s: float = 1.0
+    history: int = 120
     max_drift_ppm: float = 500.0
     max_slew_ppm: float = 100.0
-    reanchor_s: float = 0.001
+    reanchor_s: float = 0.005
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError(f"sample clock rate {self.rate_hz} Hz must be > 0")
         if self.counter_modulus < 0 or self.counter_modulus == 1:
             raise ValueError(f"counter modulus {self.counter_modulus} must be 0 or >= 2")
-        if not (self.window_s > 0 and self.reanchor_s > 0):
-            raise ValueError("sample clock window_s and reanchor_s must be > 0")
+        if not (self.window_s > 0 and self.reanchor_s > 0 and self.history >= 2):
+            raise ValueError("sample clock window_s, reanchor_s must be > 0, history >= 2")
 
 
 #: The stamp of a sample that must not be published (see SampleClock.stamp).
 NO_STAMP = -1
-#: Stages: acquire the phase (one window), then the period (one window), then track.
-_PHASE, _PERIOD, _TRACKING = 0, 1, 2
-#: Windows in a row with every arrival late by more than reanchor_s before the clock steps ahead.
-_LATE_WINDOWS = 10
+#: Windows in a row with every arrival late by more than reanchor_s before the clock steps ahead
+#: (a loaded reader delays every arrival of many windows: that is no reason to move the stamps).
+_LATE_WINDOWS = 30
 #: The anchor chunk's stamp is put this much before its arrival (more than its latency can be).
 _ANCHOR_LEAD_NS = 5e6
-#: Loop gains per window (a critically damped second-order loop: double pole at 0.75).
+#: The acquisition window, s (in samples and in host time).
+_ACQUIRE_NS = 2e9
+#: A silence longer than this makes the clock acquire its phase anew (2 s, then a step).
+_OUTAGE_NS = 1e9
+#: Fraction of the phase error slewed out per window (within max_slew_ppm).
 _GAIN_PHASE = 0.5
-_GAIN_PERIOD = 0.0625
-#: Gain on the measured frequency error while the phase slew saturates (see SampleClock._track).
-_GAIN_FREQUENCY = 0.125
+#: The period moves toward the envelope's slope by at most this much per window, ppm.
+_TRIM_PPM = 10.0
 
 
 class SampleClock:
@@ -113,17 +128,19 @@ class SampleClock:
         self._base_ns = 0  # integer ns: stamps are base + round(t)
         self._t = 0.0  # ns since base: stamp of the last index
         self._anchored = False
-        self._stage = _PHASE
+        self._locked = False
+        self._after_outage = False  # acquiring the phase anew after a silence
+        self._anchor_ns = 0  # arrival of the acquisition's first chunk
+        self._last_arrival_ns = 0
         self._counter = 0
         self._period = self._nominal
         self._slew = 0.0  # ns added to every sample step while the phase is being corrected
-        self._win_min = math.inf
-        self._win_samples = 0
+        self._restart_window(count=False)
 
     @property
     def locked(self) -> bool:
         """Whether the acquisition is over: from here on the stamps are evenly spaced."""
-        return self._anchored and self._stage == _TRACKING
+        return self._anchored and self._locked
 
     @property
     def drift_ppm(self) -> float:
@@ -149,15 +166,23 @@ class SampleClock:
         if not self._anchored:
             self._anchor(arrival_ns, last)
             return self._backdate([1] * (n - 1) + [0])
+        if self._locked and arrival_ns - self._last_arrival_ns > _OUTAGE_NS:
+            # a silence: the device may have restarted (its counter with it), so the phase is
+            # acquired anew (the index still from the counter: if it did not, the step is nil)
+            self._locked, self._after_outage = False, True
+            self._anchor_ns = arrival_ns
+            self._restart_window(count=False)
+        self._last_arrival_ns = arrival_ns
         steps = self._steps(counters, arrival_ns)
         if last is not None:
             self._counter = last
-        step = self._period + self._slew
-        residual = (arrival_ns - self._base_ns) - (self._t + sum(steps) * step)
+        total = sum(steps)
+        residual = (arrival_ns - self._base_ns) - (self._t + total * (self._period + self._slew))
         if residual < -self.config.reanchor_s * 1e9:
-            # the last frame would be stamped after it arrived: the model ran ahead
+            # the last frame would be stamped well after it arrived: a gross error (a device
+            # that restarted, a wrong alias); slewing would take too long
             self._t += residual
-            self._restart_window(count=True)
+            self._restart_window(count=self._locked or self._after_outage)
             residual = 0.0
         out = []
         for s in steps:
@@ -166,7 +191,8 @@ class SampleClock:
                 self.lost += s - 1
             self._t += s * (self._period + self._slew)
             out.append(self._hand_out(self._base_ns + round(self._t)))
-        self._track(residual, sum(steps))
+        self._k += total
+        self._track(residual, arrival_ns, total)
         return out
 
     # ---- internals ----
@@ -174,9 +200,10 @@ class SampleClock:
     def _anchor(self, arrival_ns: int, counter: int | None) -> None:
         # a lead on the first arrival, so that the acquisition step is forward (monotonic)
         self._base_ns, self._t = arrival_ns, -_ANCHOR_LEAD_NS
+        self._anchor_ns = self._last_arrival_ns = arrival_ns
         self._counter = counter if counter is not None else 0
         self._anchored = True
-        self._stage = _PHASE
+        self._locked = False
         self._restart_window(count=False)
 
     def _backdate(self, steps_after: list[int]) -> list[int]:
@@ -199,9 +226,12 @@ class SampleClock:
 
     def _steps(self, counters: Sequence[int] | int, arrival_ns: int) -> list[int]:
         """Index increments of every frame of the chunk (each >= 1)."""
-        elapsed = (arrival_ns - self._base_ns - self._t) / self._period  # in periods
+        # periods from the last stamp to the latest stamp the chunk's last frame can have (its
+        # arrival, plus the tolerance for the model's own phase error)
+        tolerance = self.config.reanchor_s * 1e9
+        most = (arrival_ns - self._base_ns - self._t + tolerance) / self._period
         if isinstance(counters, int):
-            total = max(counters, round(elapsed))
+            total = max(counters, math.floor(most))
             return [total - counters + 1] + [1] * (counters - 1)
         m = self.config.counter_modulus
         steps, prev = [], self._counter
@@ -209,67 +239,109 @@ class SampleClock:
             d = (c - prev) % m if m else 1
             steps.append(d or m)  # the same counter again: a whole cycle lost
             prev = c
-        # whole counter cycles lost where the counter jumped: the alias nearest to the elapsed
-        # host time (a contiguous counter is taken as no loss: a late device, not a lost cycle)
+        # whole counter cycles lost where the counter jumped: the largest alias not after the
+        # arrival (a contiguous counter is taken as no loss: a late device, not a lost cycle)
         at = next((i for i, s in enumerate(steps) if s != 1), None)
-        extra = round((elapsed - sum(steps)) / m) if m and at is not None else 0
+        extra = math.floor((most - sum(steps)) / m) if m and at is not None else 0
         if at is not None and extra > 0:
             steps[at] += extra * m
         return steps
 
     def _restart_window(self, *, count: bool) -> None:
+        """Start the envelope anew at the current phase (the anchor, or a re-anchor step)."""
         if count:
             self.reanchors += 1
         self._slew = 0.0
-        self._prev_e = 0.0  # the phase was just put on the earliest arrival
+        self._k = 0  # index of the last frame since the envelope's origin
+        self._origin = self._base_ns + self._t  # ns: the envelope's k = 0 (float, ns)
+        self._hull_points: deque[tuple[int, float]] = deque(maxlen=self.config.history)
         self._win_min = math.inf
+        self._win_point = (0, math.inf)
         self._win_samples = 0
         self._late_windows = 0
 
-    def _track(self, residual: float, samples: int) -> None:
-        """Accumulate the window's earliest residual; correct at the window's end."""
+    def _track(self, residual: float, arrival_ns: int, samples: int) -> None:
+        """Accumulate the window's earliest arrival; correct at the window's end."""
         self._win_min = min(self._win_min, residual)
+        # the earliest arrival against the nominal grid from the origin (the envelope's point)
+        y = self._ordinate(self._k, arrival_ns)
+        if y < self._win_point[1]:
+            self._win_point = (self._k, y)
         self._win_samples += samples
         cfg = self.config
-        window = cfg.window_s if self._stage == _TRACKING else min(1.0, cfg.window_s)
-        if self._win_samples * self._nominal < window * 1e9:
-            return
-        e, n = self._win_min, self._win_samples
+        if self._locked:
+            if self._win_samples * self._nominal < cfg.window_s * 1e9:
+                return
+        elif min(self._win_samples * self._nominal, arrival_ns - self._anchor_ns) < _ACQUIRE_NS:
+            return  # (in host time too: a backlog queued before the driver opened comes at once)
+        e = self._win_min
         self.offset_ns = e
-        bound = cfg.max_drift_ppm * 1e-6 * self._nominal
+        point = self._win_point
+        self._win_min, self._win_point, self._win_samples = math.inf, (0, math.inf), 0
         # arrivals late by more than reanchor_s for LATE_WINDOWS windows in a row: the model fell
         # behind (a stall that delays every arrival of a few windows is not enough: the frames
         # were late, the counter was right)
         self._late_windows = self._late_windows + 1 if e > cfg.reanchor_s * 1e9 else 0
-        if self._stage != _TRACKING or self._late_windows >= _LATE_WINDOWS:
-            # acquisition: the phase (the anchor chunk's own latency), then the period from the
-            # phase error of one window; or, later, an error too big to slew
-            if self._stage == _PERIOD:
-                period = self._period + e / n
-                self._period = min(max(period, self._nominal - bound), self._nominal + bound)
+        if not self._locked or self._late_windows >= _LATE_WINDOWS:
+            # acquisition (the phase: onto the window's earliest arrival), or an error too big
+            # to slew: one step, and the envelope starts from this window's point
+            k, y = point
+            arrival = y + self._origin + k * self._nominal
+            k -= self._k
             self._t += e
-            self._restart_window(count=self._stage == _TRACKING)
-            self._stage = min(self._stage + 1, _TRACKING)
+            gross = abs(e) > cfg.reanchor_s * 1e9
+            self._restart_window(count=self._locked or (self._after_outage and gross))
+            self._after_outage = False
+            self._hull_points.append((k, self._ordinate(k, arrival)))
+            self._locked = True
             return
-        slew_bound = cfg.max_slew_ppm * 1e-6 * self._nominal
-        # the period's error, seen in how the phase error moved beyond what the slew explains
-        freq_error = (e - self._prev_e) / n + self._slew
-        slew = _GAIN_PHASE * e / n
-        self._slew = min(max(slew, -slew_bound), slew_bound)
-        # Saturated, integrating the phase error would wind up (a phase offset being slewed out
-        # is no period error), and not trimming at all would trap a period error beyond the
-        # slew's bound (a rough acquisition: the phase runs off to a step). So trim by the
-        # measured frequency error then (zero for a pure phase offset).
-        saturated = abs(slew) > slew_bound
-        trim = _GAIN_FREQUENCY * freq_error if saturated else _GAIN_PERIOD * e / n
-        self._period = min(max(self._period + trim, self._nominal - bound), self._nominal + bound)
-        self._prev_e = e
-        self._win_min = math.inf
-        self._win_samples = 0
+        self._hull_points.append(point)
+        slope, intercept = self._envelope()
+        # the period toward the envelope's slope, a little per window (a smooth trim)
+        trim = _TRIM_PPM * 1e-6 * self._nominal
+        target = self._nominal + slope
+        self._period += min(max(target - self._period, -trim), trim)
+        # the phase toward the envelope, slewed
+        error = (self._origin + self._k * self._nominal + intercept + slope * self._k) - (
+            self._base_ns + self._t
+        )
+        bound = cfg.max_slew_ppm * 1e-6 * self._nominal
+        self._slew = min(max(_GAIN_PHASE * error / self._win_n(), -bound), bound)
         # keep the float part small (ns resolution over days)
         whole = int(self._t)
         self._base_ns += whole
         self._t -= whole
+
+    def _ordinate(self, k: int, arrival: float) -> float:
+        """The arrival of index ``k`` against the nominal grid from the envelope's origin."""
+        return (arrival - self._origin) - k * self._nominal
+
+    def _win_n(self) -> float:
+        """Samples in one window."""
+        return max(1.0, self.config.window_s * 1e9 / self._nominal)
+
+    def _envelope(self) -> tuple[float, float]:
+        """(slope ns per sample against the nominal, intercept ns) of the line under every
+        window's earliest arrival: the lower hull's edge under the points' mean index; until
+        the points span _SLOPE_WINDOWS windows, the current period's slope through the lowest."""
+        pts = list(self._hull_points)
+        bound = self.config.max_drift_ppm * 1e-6 * self._nominal
+        current = self._period - self._nominal
+        if len(pts) < 2:
+            return current, min(y - current * k for k, y in pts)
+        hull: list[tuple[int, float]] = []
+        for p in pts:  # monotone chain, lower hull (the indices increase)
+            while len(hull) >= 2 and _cross(hull[-2], hull[-1], p) <= 0:
+                hull.pop()
+            hull.append(p)
+        mean = sum(k for k, _ in pts) / len(pts)
+        slope = current
+        for (k0, y0), (k1, y1) in itertools.pairwise(hull):
+            if k1 >= mean:
+                slope = (y1 - y0) / (k1 - k0)
+                break
+        slope = min(max(slope, -bound), bound)
+        return slope, min(y - slope * k for k, y in pts)
 
 
 class WallClockMap:
@@ -329,3 +401,7 @@ def clock_values(clock: SampleClock | None, wall: WallClockMap) -> dict[str, obj
         "stamp_overlap_dropped": clock.overlapped,
         "wall_clock_steps": wall.steps,
     }
+
+
+def _cross(o: tuple[int, float], a: tuple[int, float], b: tuple[int, float]) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])

@@ -69,11 +69,6 @@ def test_driver_publishes_the_earth_rate(
         probe.destroy_node()
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 13: one spacing 1.6 ms short at 125 Hz in 1 of 2 clean-clone CI runs after the "
-    "clock fix (30556da); the sample clock can still step on a pty",
-)
 def test_stamps_are_evenly_spaced_and_a_dropped_frame_leaves_a_gap(
     ros_context: Any, spinning_executor: Any, rig: SimRig
 ) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 import random
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import pytest
 
@@ -33,10 +33,14 @@ def _stream(
     counter: bool = True,
     seed: int = 3,
     floor_jitter_ns: float = 0.0,
+    stall: Callable[[float], float] | None = None,
+    buffer_frames: int = 0,
 ) -> dict[int, int]:
     """Feed (index, sample time, counter) frames, read in chunks every ~``read_every_ns`` with a
     jittery latency; returns index -> stamp. ``floor_jitter_ns``: the latency's floor moves by up
-    to that much every 0.5 s (a real pty's: its earliest arrival per second varies by ~100 µs)."""
+    to that much every 0.5 s (a real pty's: its earliest arrival per second varies by ~100 µs).
+    ``stall``: extra ns the reader sleeps after a read at that time (a loaded machine);
+    ``buffer_frames``: the pty holds that many frames, the device drops what does not fit."""
     rng = random.Random(seed)
     floor, floor_until = 0.0, 0.0
     pending = sorted(frames, key=lambda f: f[1])
@@ -44,10 +48,11 @@ def _stream(
     read_at = pending[0][1] + LATENCY_NS
     i = 0
     while i < len(pending):
-        read_at += read_every_ns * rng.uniform(0.5, 1.5)
-        chunk = []
+        read_at += read_every_ns * rng.uniform(0.5, 1.5) + (stall(read_at) if stall else 0.0)
+        chunk, first = [], pending[i][0]
         while i < len(pending) and pending[i][1] + LATENCY_NS <= read_at:
-            chunk.append(pending[i])
+            if not buffer_frames or pending[i][0] - first < buffer_frames:
+                chunk.append(pending[i])
             i += 1
         if floor_jitter_ns and read_at > floor_until:
             floor, floor_until = rng.uniform(0.0, floor_jitter_ns), read_at + 5e8
@@ -82,7 +87,60 @@ def test_a_dropped_frame_leaves_a_gap_and_the_spacing_stays_even() -> None:
     assert all(b > a for a, b in itertools.pairwise(ordered))  # from the start
     # anchored to the earliest arrivals: late by the link's least latency, never ahead
     late = [stamps[k] - (T0 + k * PERIOD_NS) for k in settled]
-    assert min(late) > LATENCY_NS - 10_000 and max(late) < LATENCY_NS + 150_000
+    # (the envelope's slope is learnt over seconds: its phase may lead the floor by ~20 µs)
+    assert min(late) > LATENCY_NS - 30_000 and max(late) < LATENCY_NS + 150_000
+
+
+def _assert_even(stamps: dict[int, int], period: float, after: int, slack_ppm: float) -> None:
+    """From index ``after`` on, every spacing is its whole number of periods within the
+    clock's slew (100 ppm) plus ``slack_ppm`` of a period: no step anywhere."""
+    settled = sorted(k for k in stamps if k >= after)
+    for a, b in itertools.pairwise(settled):
+        spacing = stamps[b] - stamps[a]
+        slack = (b - a) * period * (100 + slack_ppm) * 1e-6
+        assert spacing == pytest.approx((b - a) * period, abs=slack)
+
+
+def test_a_loaded_reader_never_moves_the_stamps_and_a_drop_stays_a_whole_period_gap() -> None:
+    """What a pty under load gave the old loop: the reader sleeping 50-400 ms between reads
+    (every arrival late by up to 0.4 s, 100 frames a chunk) during the acquisition and after.
+    The acquisition's earliest arrival is then late by ms; later arrivals come before their
+    stamps. The stamps may only slew back (the old loop stepped: a spacing 1.2 ms short)."""
+    rate = 250
+    period = 1e9 / rate
+    clock = SampleClock(SampleClockConfig(rate_hz=rate, counter_modulus=128))
+    t_quiet = T0 + 12e9
+
+    def stall(t: float) -> float:
+        return random.Random(int(t)).uniform(5e7, 4e8) if t < t_quiet else 0.0
+
+    drops = (rate * 8, rate * 20)  # one dropped while loaded, one after
+    stamps = _stream(clock, _frames(rate * 40, drop=drops, period=period), stall=stall)
+    assert clock.locked and clock.reanchors == 0 and clock.overlapped == 0
+    _assert_even(stamps, period, after=rate * 3, slack_ppm=150)
+    assert (clock.gaps, clock.lost) == (2, 2)
+    for k in drops:
+        assert stamps[k + 1] - stamps[k - 1] == pytest.approx(2 * period, rel=1e-3)
+
+
+def test_a_full_pty_chunk_with_a_drop_takes_the_alias_not_after_its_arrival() -> None:
+    """At 1 kHz the counter's cycle is 128 ms. The reader sleeps 213 ms; the pty holds 113
+    frames (4 kB), so the chunk it then reads is the 113 oldest, the last written 100 ms before
+    the read, with a frame dropped among them. The alias nearest to the elapsed time makes that
+    drop 129 frames (stamps 128 ms ahead of their arrival, then a step back); the only alias
+    whose stamps are not after the arrival is the one frame."""
+    clock = _kvh_clock()
+    stall_at = T0 + 6e9
+
+    def stall(t: float) -> float:
+        return 2.13e8 if stall_at <= t < stall_at + 5e6 else 0.0
+
+    frames = _frames(12_000, drop=(6_050,))
+    stamps = _stream(clock, frames, stall=stall, buffer_frames=113, read_every_ns=5e6)
+    assert clock.reanchors == 0 and clock.overlapped == 0
+    assert clock.gaps == 2  # the drop, and the frames the full pty lost
+    assert clock.lost == 10_000 + 2_000 - len(stamps)
+    _assert_even(stamps, PERIOD_NS, after=3_000, slack_ppm=50)
 
 
 def test_a_wandering_latency_floor_is_tracked_without_a_step() -> None:
