@@ -83,13 +83,14 @@ def offline_record(duration: float, rate: int, clock_ppm: float, drops: int, see
     buffer_frames = 4096 // kvh.FRAME_LEN
     clock = SampleClock(SampleClockConfig(rate_hz=rate, counter_modulus=kvh.SEQUENCE_MODULUS))
     latency = 0.4e6
+    readable = sample + latency  # when each frame can first be read
     index, stamps, received = [], [], []
     k, read_at = 0, t0 + latency
     while k < n:
         read_at += 5e6 * rng.uniform(0.5, 1.5)
         if rng.random() < 0.005:
             read_at += rng.exponential(50e6)
-        j = int(np.searchsorted(sample + latency, read_at))
+        j = int(np.searchsorted(readable, read_at))
         if j - k > buffer_frames:  # the pty was full: the device dropped what did not fit
             lost[k + buffer_frames : j] = True
         chunk = [i for i in range(k, j) if not lost[i]]

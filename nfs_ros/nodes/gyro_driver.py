@@ -42,6 +42,8 @@ PROTOCOLS = ("kvh_dsp1760",)
 #: After configuration commands, how long frames wait for the device's invalid-flagged marker
 #: frames before the stream is taken as configured anyway, s.
 CONFIG_MARKER_WAIT_S = 2.0
+#: Invalid-flagged frames after a silence this long are a device that powered up again, s.
+RESTART_SILENCE_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +81,7 @@ class GyroDriver(SerialDriverNode):
         self.invalid_frames = 0
         self.stale_frames = 0
         self._marker_deadline: float | None = None
+        self._last_frames_t = 0.0  # monotonic s of the last chunk with frames
         self._sample_clock: SampleClock | None = None
         self._wall = WallClockMap()
 
@@ -179,7 +182,9 @@ class GyroDriver(SerialDriverNode):
         settings (another data rate and schedule, maybe other units), then the frames it flags
         invalid after a configuration (or a power-up): frames before those are stale (counted,
         not published), and until the sample clock has locked each such marker restarts its
-        acquisition, so that it anchors on the configured stream, not on the old schedule.
+        acquisition, so that it anchors on the configured stream, not on the old schedule. After
+        a silence such a marker is a device that restarted (its counter with it): the clock
+        acquires anew. A silence alone moves nothing: the reader may have been starved.
         """
         clock = self._sample_clock
         if clock is None:
@@ -192,8 +197,11 @@ class GyroDriver(SerialDriverNode):
             self.stale_frames += first or 0
             frames = frames[first or 0 :]
             self._marker_deadline = None
-        if not clock.locked and any(not f.axis_valid(axis) for f in frames):
-            clock.reset()
+        silence, self._last_frames_t = t - self._last_frames_t, t
+        if any(not f.axis_valid(axis) for f in frames) and (
+            not clock.locked or silence > RESTART_SILENCE_S
+        ):
+            clock.reset()  # a configuration took effect, or the device powered up again
         return frames
 
     def diagnostic_values(self) -> dict[str, object]:

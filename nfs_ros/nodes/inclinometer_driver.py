@@ -33,6 +33,9 @@ from nfs_ros.protocols.sample_clock import (
 )
 from nfs_ros.transport.serial_port import SerialTransport
 
+#: After setting the output code, how long reports wait for the device's acknowledgement before
+#: the output is taken as configured anyway, s.
+CONFIG_ACK_WAIT_S = 2.0
 PROTOCOLS = ("jewell_dmh",)
 
 
@@ -72,6 +75,8 @@ class InclinometerDriver(SerialDriverNode):
         self._decoder = jewell.JewellDecoder()
         self._lock = threading.Lock()
         self.bad_reports = 0
+        self.stale_reports = 0
+        self._ack_deadline: float | None = None
         self._sample_clock: SampleClock | None = None
         self._wall = WallClockMap()
 
@@ -105,6 +110,7 @@ class InclinometerDriver(SerialDriverNode):
         with self._lock:
             if self._sample_clock is not None:
                 self._sample_clock.reset()
+            self._ack_deadline = time.monotonic() + CONFIG_ACK_WAIT_S
         if self.config is not None:
             transport.write(
                 jewell.encode_message(
@@ -119,7 +125,7 @@ class InclinometerDriver(SerialDriverNode):
         if cfg is None or clock is None:
             return
         with self._lock:
-            messages = self._decoder.feed(data)
+            messages = self._configured(self._decoder.feed(data), t_monotonic, cfg.address)
             reports = [
                 m
                 for m in messages
@@ -151,6 +157,36 @@ class InclinometerDriver(SerialDriverNode):
                 published += 1
         self.count_published(published)
 
+    def _configured(
+        self, messages: list[jewell.AngleReport | jewell.Message], t: float, address: int
+    ) -> list[jewell.AngleReport | jewell.Message]:
+        """``messages`` after the device acknowledged its output code (call under the lock).
+
+        Reports before the acknowledgement are stale: sent at the old rate and schedule (queued
+        in the tty while the driver opened); they are counted, not published, and the sample
+        clock anchors on the configured output only.
+        """
+        if self._ack_deadline is None or self._sample_clock is None:
+            return messages
+        ack = next(
+            (
+                i
+                for i, m in enumerate(messages)
+                if isinstance(m, jewell.Message)
+                and m.address == address
+                and m.command == jewell.CMD_SET_DATA_MODE | 0x80
+            ),
+            None,
+        )
+        if ack is None and t < self._ack_deadline:
+            self.stale_reports += sum(isinstance(m, jewell.AngleReport) for m in messages)
+            return []
+        if ack is not None:
+            self.stale_reports += sum(isinstance(m, jewell.AngleReport) for m in messages[:ack])
+        self._ack_deadline = None
+        self._sample_clock.reset()
+        return messages[ack + 1 :] if ack is not None else messages
+
     def diagnostic_values(self) -> dict[str, object]:
         d = self._decoder
         return {
@@ -159,6 +195,7 @@ class InclinometerDriver(SerialDriverNode):
             "checksum_errors": d.checksum_errors,
             "discarded_bytes": d.discarded_bytes,
             "bad_reports": self.bad_reports,
+            "stale_reports": self.stale_reports,
             **clock_values(self._sample_clock, self._wall),
         }
 

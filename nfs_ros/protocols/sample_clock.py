@@ -27,9 +27,9 @@ the points' mean, the line closest to them from below). The stamps follow that l
 - a device without a counter (``counter_modulus`` 0): the index is the elapsed host time in whole
   periods, rounded down (with ``reanchor_s`` of tolerance): a report late by up to a period less
   that tolerance is late, not a loss;
-- a silence longer than ``_OUTAGE_NS`` (1 s; the device may have restarted, its counter with
-  it): the index still comes from the counter, and the phase is acquired anew as at the start
-  (``locked`` is false for those 2 s; if the device did not restart, the step is nil);
+- a silence is no reason to move the stamps (the reader may have been starved): a device that
+  restarted is the caller's to see (the KVH flags its first frames after a power-up invalid) and
+  to reset() the clock for;
 - a gross error (a device that restarted its counter, a wrong alias): a chunk arriving more than
   ``reanchor_s`` before its stamp, or ``_LATE_WINDOWS`` windows in a row whose earliest arrival is
   later than the stamps by more, re-anchor the clock (one phase step, counted; the hull starts
@@ -91,8 +91,8 @@ _LATE_WINDOWS = 30
 _ANCHOR_LEAD_NS = 5e6
 #: The acquisition window, s (in samples and in host time).
 _ACQUIRE_NS = 2e9
-#: A silence longer than this makes the clock acquire its phase anew (2 s, then a step).
-_OUTAGE_NS = 1e9
+#: Margin of the index inferred from the elapsed time, beyond the stamps' lead seen lately.
+_INDEX_MARGIN_NS = 1e6
 #: Fraction of the phase error slewed out per window (within max_slew_ppm).
 _GAIN_PHASE = 0.5
 #: The period moves toward the envelope's slope by at most this much per window, ppm.
@@ -129,9 +129,8 @@ class SampleClock:
         self._t = 0.0  # ns since base: stamp of the last index
         self._anchored = False
         self._locked = False
-        self._after_outage = False  # acquiring the phase anew after a silence
+        self._settled = False  # a chunk was stamped since the acquisition's step
         self._anchor_ns = 0  # arrival of the acquisition's first chunk
-        self._last_arrival_ns = 0
         self._counter = 0
         self._period = self._nominal
         self._slew = 0.0  # ns added to every sample step while the phase is being corrected
@@ -139,8 +138,9 @@ class SampleClock:
 
     @property
     def locked(self) -> bool:
-        """Whether the acquisition is over: from here on the stamps are evenly spaced."""
-        return self._anchored and self._locked
+        """Whether the acquisition is over: the stamps handed out from the chunk being stamped
+        (or the next) on are evenly spaced (its step is behind them)."""
+        return self._anchored and self._locked and self._settled
 
     @property
     def drift_ppm(self) -> float:
@@ -166,13 +166,7 @@ class SampleClock:
         if not self._anchored:
             self._anchor(arrival_ns, last)
             return self._backdate([1] * (n - 1) + [0])
-        if self._locked and arrival_ns - self._last_arrival_ns > _OUTAGE_NS:
-            # a silence: the device may have restarted (its counter with it), so the phase is
-            # acquired anew (the index still from the counter: if it did not, the step is nil)
-            self._locked, self._after_outage = False, True
-            self._anchor_ns = arrival_ns
-            self._restart_window(count=False)
-        self._last_arrival_ns = arrival_ns
+        self._settled = self._locked
         steps = self._steps(counters, arrival_ns)
         if last is not None:
             self._counter = last
@@ -182,7 +176,7 @@ class SampleClock:
             # the last frame would be stamped well after it arrived: a gross error (a device
             # that restarted, a wrong alias); slewing would take too long
             self._t += residual
-            self._restart_window(count=self._locked or self._after_outage)
+            self._restart_window(count=self._locked)
             residual = 0.0
         out = []
         for s in steps:
@@ -200,7 +194,7 @@ class SampleClock:
     def _anchor(self, arrival_ns: int, counter: int | None) -> None:
         # a lead on the first arrival, so that the acquisition step is forward (monotonic)
         self._base_ns, self._t = arrival_ns, -_ANCHOR_LEAD_NS
-        self._anchor_ns = self._last_arrival_ns = arrival_ns
+        self._anchor_ns = arrival_ns
         self._counter = counter if counter is not None else 0
         self._anchored = True
         self._locked = False
@@ -226,9 +220,12 @@ class SampleClock:
 
     def _steps(self, counters: Sequence[int] | int, arrival_ns: int) -> list[int]:
         """Index increments of every frame of the chunk (each >= 1)."""
-        # periods from the last stamp to the latest stamp the chunk's last frame can have (its
-        # arrival, plus the tolerance for the model's own phase error)
-        tolerance = self.config.reanchor_s * 1e9
+        # periods from the last stamp to the latest stamp the chunk's last frame can have: its
+        # arrival, plus how far the stamps were lately seen ahead of the arrivals and a margin
+        # (as small as that: a frame the device sent later than that before its next slot would
+        # be taken for the next one)
+        ahead = max(0.0, -self.offset_ns, -self._win_min)
+        tolerance = min(ahead + _INDEX_MARGIN_NS, self.config.reanchor_s * 1e9)
         most = (arrival_ns - self._base_ns - self._t + tolerance) / self._period
         if isinstance(counters, int):
             total = max(counters, math.floor(most))
@@ -289,11 +286,14 @@ class SampleClock:
             arrival = y + self._origin + k * self._nominal
             k -= self._k
             self._t += e
-            gross = abs(e) > cfg.reanchor_s * 1e9
-            self._restart_window(count=self._locked or (self._after_outage and gross))
-            self._after_outage = False
+            self._restart_window(count=self._locked)
             self._hull_points.append((k, self._ordinate(k, arrival)))
             self._locked = True
+            return
+        if self._late_windows:
+            # every arrival of the window late by more than reanchor_s: a loaded reader (or the
+            # model fell behind, see above); either way no point for the envelope, no correction
+            self._slew = 0.0
             return
         self._hull_points.append(point)
         slope, intercept = self._envelope()

@@ -266,6 +266,11 @@ class SimInclinometer(_PtyDevice):
         p = world.params
         self._sim = Inclinometer(p.inclinometer_config(10.0), np.random.default_rng(p.seed + 2))
         self.reports_sent = 0
+        self._drop = 0
+
+    def drop_reports(self, n: int = 1) -> None:
+        """Fault: the next ``n`` automatic reports are never written (their slots pass)."""
+        self._drop += n
 
     def _report(self) -> bytes:
         r, p = self._sim.read(self.world.up_in_platform())
@@ -300,8 +305,14 @@ class SimInclinometer(_PtyDevice):
                 self._handle(msg)
             now = time.monotonic()
             if rate > 0 and now >= next_t:
-                self._send(self._report())
-                next_t = max(next_t + 1.0 / rate, now)
+                report = self._report()
+                if self._drop > 0:
+                    self._drop -= 1
+                else:
+                    self._send(report)
+                # on the device's own schedule: a late wake-up catches up, as the real unit's
+                # reports would have left on time (a stall of over a second restarts it)
+                next_t = next_t + 1.0 / rate if now - next_t < 1.0 else now + 1.0 / rate
             elif rate <= 0:
                 next_t = now
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Iterator
@@ -164,6 +165,41 @@ def test_inclinometer_publishes_the_platform_tilt(
         roll_true, pitch_true = rig.world.platform_tilt()
         assert sum(rolls) / len(rolls) == pytest.approx(roll_true, abs=math.radians(0.003))
         assert sum(pitches) / len(pitches) == pytest.approx(pitch_true, abs=math.radians(0.003))
+    finally:
+        node.destroy_node()
+        probe.destroy_node()
+
+
+def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap(
+    ros_context: Any, spinning_executor: Any, rig: SimRig
+) -> None:
+    """The DMH report has no counter: the index comes from the elapsed time in whole periods."""
+    node = InclinometerDriver(
+        context=ros_context, parameter_overrides=_params(rig.inclinometer.path, output_code=2)
+    )
+    probe = Node("probe4", context=ros_context)
+    tilt = Collector(probe, Imu, "inclinometer/tilt")
+    spinning_executor.add(node, probe)
+    try:
+        assert node.start()
+
+        def published() -> int:
+            return int(str(node.diagnostic_values()["samples_published"]))
+
+        assert wait_until(lambda: node.diagnostic_values()["clock_locked"] is True)
+        locked_at = published()
+        assert wait_until(lambda: published() >= locked_at + 10)
+        rig.inclinometer.drop_reports(1)
+        dropped_at = published()
+        assert tilt.wait_for(lambda m: len(m) >= dropped_at + 10)
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in tilt.messages]
+        steps = [b - a for a, b in itertools.pairwise(stamps[locked_at:])]
+        period = 1e8  # 10 Hz
+        # whole periods to the slew's 100 ppm (the arrivals jitter by ms), one of them two
+        for step in steps:
+            assert step == pytest.approx(round(step / period) * period, abs=2_000 + 2e-4 * step)
+        assert [round(step / period) for step in steps].count(2) == 1
+        assert sum(round(step / period) for step in steps) == len(steps) + 1
     finally:
         node.destroy_node()
         probe.destroy_node()

@@ -180,11 +180,14 @@ def test_without_a_counter_a_missing_report_is_a_gap_from_the_elapsed_time() -> 
 
 
 def test_a_device_that_restarts_its_counter_makes_the_clock_reanchor() -> None:
+    """Unannounced (the driver resets the clock on the KVH's power-up marker): the counter's
+    alias is then wrong by up to a cycle, behind the arrivals, and 30 windows later the clock
+    steps; a silence alone is no reason (the reader may have been starved)."""
     clock = _kvh_clock()
     before = _frames(6000)
     # a power cycle: 2.0173 s of silence, then the counter starts again from 0
     restart = T0 + 6000 * PERIOD_NS + 2.0173e9
-    after = [(6000 + k, restart + k * PERIOD_NS, k % 128) for k in range(15_000)]
+    after = [(6000 + k, restart + k * PERIOD_NS, k % 128) for k in range(40_000)]
     stamps = _stream(clock, before + after)
     assert clock.reanchors == 1
     given = [stamps[k] for k in sorted(stamps) if stamps[k] != NO_STAMP]
@@ -192,7 +195,7 @@ def test_a_device_that_restarts_its_counter_makes_the_clock_reanchor() -> None:
     assert min(b - a for a, b in itertools.pairwise(given)) > 0.5 * PERIOD_NS  # none
     # squeezed together: what overlaps the stamps already given is dropped (and counted)
     assert clock.overlapped == sum(1 for v in stamps.values() if v == NO_STAMP)
-    late = [stamps[k] - t for k, t, _ in after[12_000:]]  # slewed (<= 100 ppm) or stepped
+    late = [stamps[k] - t for k, t, _ in after[35_000:]]  # slewed (<= 100 ppm) or stepped
     assert min(late) > LATENCY_NS - 50_000 and max(late) < LATENCY_NS + 150_000
 
 
