@@ -72,7 +72,10 @@ def test_driver_publishes_the_earth_rate(
 def test_stamps_are_evenly_spaced_and_a_dropped_frame_leaves_a_gap(
     ros_context: Any, spinning_executor: Any, rig: SimRig
 ) -> None:
-    driver = _driver(ros_context, rig.gyro.path, data_rate_hz=250)
+    # 100 Hz: the counter's cycle (128 frames) is 1.28 s, more than a loaded test process starves
+    # the simulated device's thread (frames written 0.5 s late: beyond 250 Hz's cycle, a drop
+    # then cannot be told from 129 frames lost; no real device writes late)
+    driver = _driver(ros_context, rig.gyro.path, data_rate_hz=100)
     probe = Node("probe", context=ros_context)
     rates = Collector(probe, Imu, "gyro/rate")
     spinning_executor.add(driver, probe)
@@ -84,22 +87,23 @@ def test_stamps_are_evenly_spaced_and_a_dropped_frame_leaves_a_gap(
         def published() -> int:
             return int(str(driver.diagnostic_values()["samples_published"]))
 
-        # past the clock's acquisition (about 2 s), then 200 evenly spaced samples
+        # past the clock's acquisition (2 s), then 100 evenly spaced samples
         assert wait_until(lambda: driver.diagnostic_values()["clock_locked"] is True)
         locked_at = published()
-        assert wait_until(lambda: published() >= locked_at + 200)
+        assert wait_until(lambda: published() >= locked_at + 100)
         gaps_before = int(str(driver.diagnostic_values()["stamp_gaps"]))
         rig.gyro.drop_frames(1)  # the device's next frame (after the pty's ~100 queued)
         dropped_at = published()
-        assert rates.wait_for(lambda m: len(m) >= dropped_at + 250)
+        assert rates.wait_for(lambda m: len(m) >= dropped_at + 150)
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in rates.messages]
         steps = [b - a for a, b in itertools.pairwise(stamps[locked_at:])]
         period = sorted(steps)[len(steps) // 2]
-        assert period == pytest.approx(4e6, rel=1e-3)  # the configured 250 Hz
+        assert period == pytest.approx(1e7, rel=1e-3)  # the configured 100 Hz
         # every spacing a whole number of periods to the µs (arrivals jitter by ms): a sample
         # lost anywhere (the dropped frame; under load also one lost after the driver) is a gap.
         # The clock may slew its phase by up to 100 ppm of the elapsed time (sample_clock.py), so a
-        # gap of n periods may differ from n medians by that much besides the 2 µs.
+        # gap of n periods may differ from n medians by that much besides the 2 µs; it never
+        # steps after its acquisition.
         for step in steps:
             assert step == pytest.approx(round(step / period) * period, abs=2_000 + 1e-4 * step)
         assert any(round(step / period) >= 2 for step in steps)

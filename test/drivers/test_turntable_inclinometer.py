@@ -173,9 +173,11 @@ def test_inclinometer_publishes_the_platform_tilt(
 def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap(
     ros_context: Any, spinning_executor: Any, rig: SimRig
 ) -> None:
-    """The DMH report has no counter: the index comes from the elapsed time in whole periods."""
+    """The DMH report has no counter: the index comes from the elapsed time in whole periods
+    (rounded down: a report up to a period late is late, not lost; at the default 5 Hz, since a
+    loaded test process starves the simulated device's thread by ~0.1 s now and then)."""
     node = InclinometerDriver(
-        context=ros_context, parameter_overrides=_params(rig.inclinometer.path, output_code=2)
+        context=ros_context, parameter_overrides=_params(rig.inclinometer.path, output_code=1)
     )
     probe = Node("probe4", context=ros_context)
     tilt = Collector(probe, Imu, "inclinometer/tilt")
@@ -188,13 +190,13 @@ def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap
 
         assert wait_until(lambda: node.diagnostic_values()["clock_locked"] is True)
         locked_at = published()
-        assert wait_until(lambda: published() >= locked_at + 10)
+        assert wait_until(lambda: published() >= locked_at + 5)
         rig.inclinometer.drop_reports(1)
         dropped_at = published()
-        assert tilt.wait_for(lambda m: len(m) >= dropped_at + 10)
+        assert tilt.wait_for(lambda m: len(m) >= dropped_at + 8)
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in tilt.messages]
         steps = [b - a for a, b in itertools.pairwise(stamps[locked_at:])]
-        period = 1e8  # 10 Hz
+        period = 2e8  # 5 Hz
         # whole periods to the slew's 100 ppm (the arrivals jitter by ms), one of them two
         for step in steps:
             assert step == pytest.approx(round(step / period) * period, abs=2_000 + 2e-4 * step)
