@@ -88,6 +88,9 @@ class FixSequence:
         self.status = status
         self.log = log
         self.clock = clock
+        # the least move latency learnt by earlier fixes (a property of the turntable link):
+        # a new fix starts from it, so its first dwell too ends on time
+        self.move_lead = 0.0
 
     async def run(
         self,
@@ -105,6 +108,8 @@ class FixSequence:
         """
         config, request = run.config, run.request
         vehicle: VehicleFix | None = None
+        if run.move_lead == 0.0:
+            run.move_lead = self.move_lead
         try:
             if config.passive:
                 vehicle = await self.observe(run, cancelled)
@@ -122,6 +127,7 @@ class FixSequence:
             message, success, vehicle = str(exc), False, None
         finally:
             finish()
+            self.move_lead = run.move_lead
         home_error = "" if config.passive else await self.go_home(config.rotate_timeout)
         if success:
             self.status.report(Phase.DONE, progress=1.0, scheme=request.scheme)

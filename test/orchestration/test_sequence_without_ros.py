@@ -180,16 +180,17 @@ def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan()
     latitude = math.radians(40.0)
     rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
     rig.move_delay = 0.3
-    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
-    rig.run = run
-    outcome = asyncio.run(
-        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
-    )
-    assert outcome.success, outcome.message
-    durations = [d.duration for d in run.segmenter.dwells]
-    assert run.move_lead == pytest.approx(0.3, abs=2 * TICK)  # learnt at the first move
-    assert durations[0] == pytest.approx(3.0 + 0.3, abs=2 * TICK)  # nothing learnt yet
-    for d in durations[1:]:
+    sequence = FixSequence(rig, rig, rig, rig)
+    runs = []
+    for _ in range(2):  # the second fix starts from what the first learnt
+        run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+        rig.run = run
+        outcome = asyncio.run(sequence.run(run, publish=lambda _: None, finish=lambda: None))
+        assert outcome.success, outcome.message
+        runs.append([d.duration for d in run.segmenter.dwells])
+        assert run.move_lead == pytest.approx(0.3, abs=2 * TICK)  # learnt at the first move
+    assert runs[0][0] == pytest.approx(3.0 + 0.3, abs=2 * TICK)  # nothing learnt yet
+    for d in runs[0][1:] + runs[1]:
         assert 3.0 <= d <= 3.0 + 2 * TICK  # the plan held, without the idle 0.3 s
 
 
@@ -302,9 +303,7 @@ def on_demand(
     )
     latitude = math.radians(40.0)
     rig = Rig(azimuth=math.radians(211.0), latitude=latitude, arw_deg_per_sqrt_h=0.012)
-    request = validate_request(
-        "", 0.0, True, latitude, config, None, target_sigma_deg, max_time
-    )
+    request = validate_request("", 0.0, True, latitude, config, None, target_sigma_deg, max_time)
     run = FixRun(config, request)
     rig.run = run
     start = rig.t
