@@ -53,12 +53,14 @@ class DisturbanceRule:
 
 @dataclass(frozen=True)
 class Disturbance:
-    """A span cut out of a dwell: [t_from, t_to) s, why, and whether it still goes on."""
+    """A span cut out of a dwell: [t_from, t_to) s (the margins included), why, whether it
+    still goes on, and for how long the data were disturbed (s, the margins not included)."""
 
     t_from: float
     t_to: float
     reason: str
     ongoing: bool = False
+    disturbed: float = 0.0
 
 
 class _Block:
@@ -335,6 +337,7 @@ class DisturbanceCut:
                         self.t0 + (last + 1 + m) * tau,
                         reason,
                         ongoing=last >= latest and not self._finished,
+                        disturbed=(last - first + 1) * tau,
                     )
                 )
             if k is not None:

@@ -102,8 +102,8 @@ def check_disturbances(
             f"{where} was disturbed {len(disturbances)} times, beyond disturbance.retries "
             f"{config.disturbance_retries} (last: {last.reason}): the vehicle moved"
         )
-    if last.ongoing and last.t_to - last.t_from > max(planned, config.disturbance_chunk_time):
+    if last.ongoing and last.disturbed > max(planned, config.disturbance_chunk_time):
         raise FixAbortedError(
-            f"{where} has been disturbed for {last.t_to - last.t_from:.1f} s, longer than its "
+            f"{where} has been disturbed for {last.disturbed:.1f} s, longer than its "
             f"planned {planned:g} s ({last.reason}): the vehicle moved"
         )
