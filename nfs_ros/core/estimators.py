@@ -722,7 +722,7 @@ def fix_from_batch(
         positions=tuple(float(d.angle) for d in dwells),
         measuring_time=float(sum(d.duration for d in dwells)),
         reliable=bool(res.reliable[i]),
-        warning="; ".join(res.warnings[i]),
+        warning="; ".join([*res.warnings[i], *_cut_caution(dwells)]),
         gyro_drift=float(res.gyro_drift[i]),
         linear_variance=float(res.linear_variance[i]),
         base_roll=float(res.base.roll[i]),
@@ -732,6 +732,20 @@ def fix_from_batch(
         inclinometer_bias_roll=float(bias[1]) / (math.cos(roll0) * math.cos(pitch0)),
         inclinometer_bias_pitch=-float(bias[0]) / math.cos(pitch0),
     )
+
+
+def _cut_caution(dwells: Sequence[Dwell]) -> list[str]:
+    """A caution (not unreliable) when disturbed spans were cut out of dwells: what was cut is
+    out of the fix, but a knock that turned the vehicle about the vertical leaves no trace in a
+    horizontal gyro, and the fix would then mix two headings."""
+    cut = [d for d in dwells if d.cut_time > 0.0]
+    if not cut:
+        return []
+    seconds = sum(d.cut_time for d in cut)
+    return [
+        f"disturbed: {seconds:.1f} s cut out of {len(cut)} dwell(s); a knock that turned the "
+        "vehicle would not show in the gyro: check it did not move"
+    ]
 
 
 def infer_scheme(dwells: Sequence[Dwell]) -> str:

@@ -254,6 +254,8 @@ def test_a_bumped_dwell_is_cut_extended_and_the_fix_recovers() -> None:
     assert all(d.parts == 1 for d in run.segmenter.dwells[1:])
     error = math.remainder(published[0].azimuth - rig.azimuth, 2 * math.pi)
     assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
+    fix = published[0].fix  # reliable, with the caution a cut carries
+    assert fix.reliable and f"disturbed: {first.cut_time:.1f} s cut out of 1 dwell" in fix.warning
 
 
 def test_disturbances_beyond_the_retries_fail_the_fix_with_the_reason() -> None:
