@@ -21,6 +21,7 @@ stream reader up to its last whole chunk, with a warning.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -142,6 +143,7 @@ class BagRecorder:
         Raises:
             BagError: the path exists or cannot be created.
         """
+        prepare()
         from mcap.writer import CompressionType, Writer
 
         with self._lock:
@@ -421,18 +423,25 @@ class BagRecorder:
         tmp.replace(self.path / "metadata.yaml")
 
 
+_PREPARE_LOCK = threading.Lock()
+
+
 def prepare() -> None:
     """Import and build what a first recording needs (mcap's writer, rosbags' metadata dumper,
     the typestore: ~0.8 s of CPU), e.g. while a node configures, so that its first recording
-    does not spend it while 1 kHz streams arrive. Later recorders reuse it all."""
-    import yaml  # noqa: F401
-    from mcap.writer import Writer  # noqa: F401
-    from rosbags.rosbag2.metadata import dump_qos_v9  # noqa: F401
+    does not spend it while 1 kHz streams arrive. Once per process; ``open()`` calls it, so a
+    bag opened while another thread prepares waits for that (not for the import system's
+    locks, which a second thread importing the same modules can meet half-built)."""
+    with _PREPARE_LOCK:
+        import yaml  # noqa: F401
+        from mcap.writer import Writer  # noqa: F401
+        from rosbags.rosbag2.metadata import dump_qos_v9  # noqa: F401
 
-    nfs_typestore()
-    _library()
+        nfs_typestore()
+        _library()
 
 
+@functools.cache
 def _library() -> str:
     from importlib.metadata import version
 
