@@ -98,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"nfs replay: warning: {result.warning}", file=sys.stderr)
     if not result.fix.reliable:
         print(f"nfs replay: warning: unreliable fix: {result.fix.warning}", file=sys.stderr)
+    elif result.fix.warning:
+        print(f"nfs replay: caution: {result.fix.warning}", file=sys.stderr)
     if overrides or args.latitude is not None:
         print(f"nfs replay: note: parameters {result.params_source}; latitude from "
               f"{result.latitude_source}", file=sys.stderr)  # fmt: skip
@@ -174,6 +176,8 @@ def format_table(data: dict[str, Any]) -> str:
         lines.append(f"AMBIGUOUS  mirror solution {data['azimuth_alternative_deg']:.4f} deg")
     if not data["reliable"]:
         lines.append(f"UNRELIABLE {data['warning']}")
+    elif data["warning"]:
+        lines.append(f"CAUTION    {data['warning']}")
     lines.append("budget (1σ, deg):")
     for key in BUDGET_KEYS:
         lines.append(f"  {key:<13} {data['budget_deg'][key]:.5f}")

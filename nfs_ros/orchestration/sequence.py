@@ -645,4 +645,6 @@ def describe(vehicle: VehicleFix, scheme: str, latitude_source: str) -> str:
         )
     if not fix.reliable:
         message += f"; flagged unreliable: {fix.warning}"
+    elif fix.warning:  # a caution on a reliable fix (e.g. disturbed spans cut out)
+        message += f"; caution: {fix.warning}"
     return message

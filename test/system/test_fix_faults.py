@@ -111,6 +111,9 @@ def test_a_bump_during_a_dwell_is_cut_out_and_the_fix_recovers(harness: Harness)
     cut = [d for d in again.dwells if d.cut_time > 0.0]
     assert len(cut) == 1 and cut[0].duration >= 4.0 - 0.1, again.dwells
     assert check_bag(Path(bag)).ok
+    # reliable, with the caution of a cut, live and in replay alike
+    assert answer.fix.reliable and "caution: disturbed:" in answer.message
+    assert again.fix.reliable and again.fix.warning == answer.fix.warning != ""
 
 
 def test_busy_request_is_refused(harness: Harness) -> None:
