@@ -93,10 +93,17 @@ class InclinometerDriver(SerialDriverNode):
             rate_hz=jewell.DATA_MODE_RATES_HZ[code],
             tilt_variance=noise * noise,
         )
-        # windows of 20 reports at least: the earliest of them anchors the phase
+        # windows of 20 reports at least: the earliest of them anchors the phase. A 2-s
+        # acquisition holds only ~10 reports at 5 Hz: its earliest may be late by tens of ms on
+        # a loaded host, so errors up to a quarter period (at most 50 ms) are slewed, and ten
+        # times faster than the gyro's (1000 ppm: 0.2 ms a report at 5 Hz, 10 ms in 10 s)
+        rate = self.config.rate_hz
         self._sample_clock = SampleClock(
             SampleClockConfig(
-                rate_hz=self.config.rate_hz, window_s=max(4.0, 20.0 / self.config.rate_hz)
+                rate_hz=rate,
+                window_s=max(4.0, 20.0 / rate),
+                max_slew_ppm=1000.0,
+                reanchor_s=min(0.05, 0.25 / rate),
             )
         )
 

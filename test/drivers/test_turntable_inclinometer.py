@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import time
@@ -146,17 +147,30 @@ def test_timeout_when_the_table_is_too_slow(
         probe.destroy_node()
 
 
-def test_inclinometer_publishes_the_platform_tilt(
-    ros_context: Any, spinning_executor: Any, rig: SimRig
-) -> None:
+@contextlib.contextmanager
+def _inclinometer(
+    ros_context: Any, spinning_executor: Any, rig: SimRig, output_code: int
+) -> Iterator[tuple[InclinometerDriver, Collector]]:
+    """A started inclinometer_driver at ``output_code`` and a collector of its tilt."""
     node = InclinometerDriver(
-        context=ros_context, parameter_overrides=_params(rig.inclinometer.path, output_code=5)
+        context=ros_context,
+        parameter_overrides=_params(rig.inclinometer.path, output_code=output_code),
     )
     probe = Node("probe3", context=ros_context)
     tilt = Collector(probe, Imu, "inclinometer/tilt")
     spinning_executor.add(node, probe)
     try:
         assert node.start()
+        yield node, tilt
+    finally:
+        node.destroy_node()
+        probe.destroy_node()
+
+
+def test_inclinometer_publishes_the_platform_tilt(
+    ros_context: Any, spinning_executor: Any, rig: SimRig
+) -> None:
+    with _inclinometer(ros_context, spinning_executor, rig, 5) as (_, tilt):
         assert tilt.wait_for(lambda m: len(m) >= 20)
         msg = tilt.messages[-1]
         assert msg.angular_velocity_covariance[0] == -1 and msg.orientation_covariance[8] >= 1e6
@@ -165,9 +179,6 @@ def test_inclinometer_publishes_the_platform_tilt(
         roll_true, pitch_true = rig.world.platform_tilt()
         assert sum(rolls) / len(rolls) == pytest.approx(roll_true, abs=math.radians(0.003))
         assert sum(pitches) / len(pitches) == pytest.approx(pitch_true, abs=math.radians(0.003))
-    finally:
-        node.destroy_node()
-        probe.destroy_node()
 
 
 def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap(
@@ -176,14 +187,7 @@ def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap
     """The DMH report has no counter: the index comes from the elapsed time in whole periods
     (rounded down: a report up to a period late is late, not lost; at the default 5 Hz, since a
     loaded test process starves the simulated device's thread by ~0.1 s now and then)."""
-    node = InclinometerDriver(
-        context=ros_context, parameter_overrides=_params(rig.inclinometer.path, output_code=1)
-    )
-    probe = Node("probe4", context=ros_context)
-    tilt = Collector(probe, Imu, "inclinometer/tilt")
-    spinning_executor.add(node, probe)
-    try:
-        assert node.start()
+    with _inclinometer(ros_context, spinning_executor, rig, 1) as (node, tilt):
 
         def published() -> int:
             return int(str(node.diagnostic_values()["samples_published"]))
@@ -197,11 +201,8 @@ def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap
         stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in tilt.messages]
         steps = [b - a for a, b in itertools.pairwise(stamps[locked_at:])]
         period = 2e8  # 5 Hz
-        # whole periods to the slew's 100 ppm (the arrivals jitter by ms), one of them two
+        # whole periods to the slew's 1000 ppm (the arrivals jitter by ms), one of them two
         for step in steps:
-            assert step == pytest.approx(round(step / period) * period, abs=2_000 + 2e-4 * step)
+            assert step == pytest.approx(round(step / period) * period, abs=2e-3 * step)
         assert [round(step / period) for step in steps].count(2) == 1
         assert sum(round(step / period) for step in steps) == len(steps) + 1
-    finally:
-        node.destroy_node()
-        probe.destroy_node()
