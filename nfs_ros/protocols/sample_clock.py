@@ -322,8 +322,9 @@ class SampleClock:
 
     def _envelope(self) -> tuple[float, float]:
         """(slope ns per sample against the nominal, intercept ns) of the line under every
-        window's earliest arrival: the lower hull's edge under the points' mean index; until
-        the points span _SLOPE_WINDOWS windows, the current period's slope through the lowest."""
+        window's earliest arrival: the lower hull's edge under the points' mean index (the line
+        below every point whose mean distance to them is least); with one point, the current
+        period's slope through it."""
         pts = list(self._hull_points)
         bound = self.config.max_drift_ppm * 1e-6 * self._nominal
         current = self._period - self._nominal
