@@ -46,11 +46,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    module = importlib.import_module(SUBCOMMANDS[name][0])
-    parser = argparse.ArgumentParser(prog=f"nfs {name}", description=SUBCOMMANDS[name][1])
-    module.add_arguments(parser)
-    args = parser.parse_args(args_list[1:])
     try:
+        # inside the try: a Ctrl-C while the command's modules still import (seconds on a
+        # loaded machine) ends in one line too, not a traceback
+        module = importlib.import_module(SUBCOMMANDS[name][0])
+        parser = argparse.ArgumentParser(prog=f"nfs {name}", description=SUBCOMMANDS[name][1])
+        module.add_arguments(parser)
+        args = parser.parse_args(args_list[1:])
         return int(module.run(args))
     except NfsError as exc:
         print(f"nfs {name}: error: {exc}", file=sys.stderr)
