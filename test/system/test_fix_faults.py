@@ -134,13 +134,31 @@ def test_platform_tilted_beyond_the_limit_is_refused(harness: Harness) -> None:
 
 def test_shutdown_mid_fix_closes_the_bag(harness: Harness) -> None:
     """Ctrl-C in the bringup ends in system.stop(): the fix's bag is closed, not truncated."""
+    from nfs_interfaces.srv import FindNorth
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from system_harness import wait_future
+
     from nfs_ros.bag.reader import read_bag
 
-    thread, answers = call_in_background(harness, dwell_time=5.0)
-    wait_measuring(harness, 1)
-    harness.system.stop()
-    thread.join(timeout=20.0)  # the fix ended as a cancel does, while callbacks still ran
-    assert answers and not answers[0].success and "cancelled" in answers[0].message, answers
+    # the caller spins on its own (a client process, as for a bringup's Ctrl-C): the system's
+    # executor stops here, and the answer must still reach it
+    caller = Node("shutdown_caller", namespace="nfs", context=harness.client.context)
+    executor = SingleThreadedExecutor(context=caller.context)
+    executor.add_node(caller)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        service = caller.create_client(FindNorth, "find_north")
+        assert service.wait_for_service(timeout_sec=10.0)
+        future = service.call_async(FindNorth.Request(dwell_time=5.0))
+        wait_measuring(harness, 1)
+        harness.system.stop()  # the fix ends as a cancel does, while callbacks still run
+        answer = wait_future(future, 20.0)
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        caller.destroy_node()
+    assert not answer.success and "cancelled" in answer.message, answer.message
     bags = sorted(harness.bag_dir.iterdir())
     assert len(bags) == 1
     contents = read_bag(bags[0])
