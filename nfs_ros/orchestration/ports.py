@@ -79,8 +79,9 @@ class StreamsPort(Protocol):
         """The latest valid NavSatFix latitude (rad), None when none arrived."""
         ...
 
-    async def tick(self) -> None:
-        """Wait a short while (the node's 20 Hz tick) for data to arrive."""
+    async def tick(self, within: float | None = None) -> None:
+        """Wait a short while (the node's 10 Hz tick, or ``within`` s if sooner: something the
+        caller waits for is due then) for data to arrive."""
         ...
 
 

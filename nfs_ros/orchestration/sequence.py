@@ -38,6 +38,9 @@ from nfs_ros.orchestration.requests import NAVSAT_SOURCE, NO_LATITUDE
 from nfs_ros.orchestration.run import FixRun
 from nfs_ros.orchestration.vehicle import VehicleFix, to_vehicle
 
+#: s, the shortest wait for a dwell's last samples: the intake hands them over in batches this
+#: far apart (orchestration/intake.py GATHER_PERIOD)
+LOOK_STEP = 0.02
 FINALIZE_TIMEOUT = 2.0  # s to wait for the samples of the last dwell still in flight
 WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request waits for streams
 #: s after the orchestrator's start during which a request also waits for a first NavSatFix
@@ -428,7 +431,10 @@ class FixSequence:
                 reason = until() if until is not None else ""
             if reason or (run.measuring_from is not None and measured >= position.dwell - lead):
                 break
-            await self.streams.tick()
+            # the samples that complete the dwell are due in (dwell - lead - measured) s: look
+            # then, not up to a tick later (each tick late is a tick of idle measuring)
+            due = position.dwell - lead - measured if run.measuring_from is not None else None
+            await self.streams.tick(None if due is None else max(due, LOOK_STEP))
         if not last and not reason:
             with run.lock:  # which dwell closes when the table moves, and how long it was here
                 run.move_latency_pending = (len(run.segmenter.dwells), measured)

@@ -61,7 +61,11 @@ class StreamInputs:
     """
 
     def __init__(
-        self, node: Node, tick: Callable[[], Awaitable[None]], *, navsat_topic: str = "/fix"
+        self,
+        node: Node,
+        tick: Callable[[float | None], Awaitable[None]],
+        *,
+        navsat_topic: str = "/fix",
     ) -> None:
         self._node = node
         self._tick = tick
@@ -102,8 +106,8 @@ class StreamInputs:
     def navsat_latitude(self) -> float | None:
         return self._navsat_latitude
 
-    async def tick(self) -> None:
-        await self._tick()
+    async def tick(self, within: float | None = None) -> None:
+        await self._tick(within)
 
     # -- for the node -----------------------------------------------------------------------------
 

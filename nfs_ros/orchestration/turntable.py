@@ -25,29 +25,53 @@ from nfs_ros.errors import FixAbortedError
 
 # s, how often the sequence looks at its state. Each tick is a round of the node's executor (its
 # wait set rebuilt over some 40 entities, ~1 ms of Python): 20 Hz cost 2-3 % of a core. A move's
-# answer wakes the sequence at once (Ticker.wake), so only dwell ends and cancels wait for a tick.
+# answer wakes the sequence at once (Ticker.wake), and a dwell's end is due at a time the sequence
+# knows (Ticker.tick(within)), so only cancels and the guards wait for a tick.
 TICK_PERIOD = 0.1
+MIN_WITHIN = 0.005  # s, the shortest alarm: below it the executor's round is the resolution
 ANSWER_MARGIN = 2.0  # s beyond the move's own timeout before a silent turntable is given up
 STOP_TIMEOUT = 2.0  # s to wait for `turntable/stop` to answer
 
 
 class Ticker:
-    """``await ticker.tick()`` resumes at the next period of a timer of the node, or at
-    :meth:`wake`. The timer stops while nobody waits (an idle node costs no executor rounds)."""
+    """``await ticker.tick()`` resumes at the next period of a timer of the node, at
+    :meth:`wake`, or ``within`` s if that is sooner (a one-shot alarm: a dwell ends at a time
+    the sequence can tell, not up to a period later). The timer stops while nobody waits (an
+    idle node costs no executor rounds)."""
 
     def __init__(self, node: Node, group: CallbackGroup, period: float = TICK_PERIOD) -> None:
         self._lock = threading.Lock()
         self._waiters: list[Future] = []
+        self.period = period
         self.timer = node.create_timer(period, self._on_tick, callback_group=group)
+        self.alarm = node.create_timer(
+            period, self._on_alarm, callback_group=group, autostart=False
+        )
 
-    async def tick(self) -> None:
+    async def tick(self, within: float | None = None) -> None:
         future = Future()
         with self._lock:
             self._waiters.append(future)
             with contextlib.suppress(InvalidHandle):  # destroyed: the node is going away
                 if self.timer.is_canceled():
                     self.timer.reset()
+                if within is not None and within < self.period:
+                    self._arm(max(within, MIN_WITHIN))
         await future
+
+    def _arm(self, delay: float) -> None:
+        """The alarm rings ``delay`` s from now, unless it already rings sooner (under _lock)."""
+        if not self.alarm.is_canceled():
+            left = self.alarm.time_until_next_call()
+            if left is not None and left <= delay * 1e9:
+                return
+        self.alarm.timer_period_ns = int(delay * 1e9)
+        self.alarm.reset()
+
+    def _on_alarm(self) -> None:
+        with self._lock, contextlib.suppress(InvalidHandle):
+            self.alarm.cancel()  # one-shot
+        self._resume(self._take_waiters())
 
     def wake(self) -> None:
         """Resume the waiters now (something they wait for happened). Call it from a callback

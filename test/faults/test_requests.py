@@ -66,7 +66,7 @@ class StartingStreams:
     def navsat_latitude(self) -> float | None:
         return None
 
-    async def tick(self) -> None:
+    async def tick(self, within: float | None = None) -> None:
         self.ticks += 1
         if self.start_after is not None and self.ticks >= self.start_after:
             for stats in self._stats.values():

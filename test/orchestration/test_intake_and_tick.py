@@ -120,3 +120,28 @@ def test_wake_resumes_the_waiters_before_their_tick(
             assert wait_for(lambda count=count: len(resumed) == count)  # type: ignore[misc]
     finally:
         node.destroy_node()
+
+
+def test_a_tick_within_resumes_when_due_not_a_period_later(
+    ros_context: Any, spinning_executor: Any
+) -> None:
+    """A dwell's end is due at a known time: tick(within) resumes then (a one-shot alarm) even
+    though the period is far longer, and the alarm does not ring again."""
+    from rclpy.node import Node
+
+    node = Node("alarms", context=ros_context)
+    ticker = Ticker(node, ReentrantCallbackGroup(), period=600.0)  # never within the test
+    spinning_executor.add(node)
+    resumed: list[float] = []
+
+    async def run() -> None:
+        for _ in range(2):
+            await ticker.tick(within=0.05)
+            resumed.append(time.monotonic())
+
+    try:
+        spinning_executor.executor.create_task(run)
+        assert wait_for(lambda: len(resumed) == 2)
+        assert wait_for(ticker.alarm.is_canceled)  # one-shot: nobody waits, nothing rings
+    finally:
+        node.destroy_node()

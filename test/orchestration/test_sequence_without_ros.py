@@ -21,7 +21,7 @@ from nfs_ros.errors import ConfigError
 from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
-from nfs_ros.orchestration.sequence import FixOutcome, FixSequence
+from nfs_ros.orchestration.sequence import LOOK_STEP, FixOutcome, FixSequence
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -75,8 +75,9 @@ class Rig:
     def navsat_latitude(self) -> float | None:
         return None
 
-    async def tick(self) -> None:
-        self.advance(TICK)
+    async def tick(self, within: float | None = None) -> None:
+        # a tick's worth of samples, or fewer when the sequence says what it waits for is due
+        self.advance(TICK if within is None else min(TICK, max(within, 1.0 / GYRO_HZ)))
         await asyncio.sleep(0)
 
     # StatusPort
@@ -191,7 +192,8 @@ def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan()
         assert run.move_lead == pytest.approx(0.3, abs=2 * TICK)  # learnt at the first move
     assert runs[0][0] == pytest.approx(3.0 + 0.3, abs=2 * TICK)  # nothing learnt yet
     for d in runs[0][1:] + runs[1]:
-        assert 3.0 <= d <= 3.0 + 2 * TICK  # the plan held, without the idle 0.3 s
+        # the plan held, without the idle 0.3 s, and looked at when due rather than a tick late
+        assert 3.0 <= d <= 3.0 + LOOK_STEP + 1.0 / GYRO_HZ, d
 
 
 class SlowFirstMoveRig(Rig):
