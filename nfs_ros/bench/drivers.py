@@ -20,6 +20,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -92,13 +93,18 @@ def _run_subscriber(out: str) -> int:
     int64 (a float64 holds a ROS stamp to only 256 ns).
     """
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import Imu
 
     from nfs_ros.nodes.qos import STREAM_QOS
 
-    rclpy.init()
+    # SIGINT ends the spin loop here, not by shutting the context down under a take in
+    # progress (rclpy's own handler: a take_message traceback at every end of the bench)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node("bench_subscriber", namespace="/bench")
     idx: list[float] = []
     rec: list[float] = []
@@ -116,9 +122,8 @@ def _run_subscriber(out: str) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
     finally:
         np.savez(
             out,
@@ -126,6 +131,7 @@ def _run_subscriber(out: str) -> int:
             received=np.array(rec, dtype=np.float64),
             stamp_ns=np.array(stamps, dtype=np.int64),
         )
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
