@@ -236,11 +236,14 @@ def simulate_cell(
     d = dwell if dwell is not None else dwell_time_for(scheme)
     fixes = run.visit_plan(plan(scheme, d, positions=MULTI_POSITIONS), settle=SETTLE)
     if scheme == "adaptive":
-        coarse = solve_many("four_position", fixes, lat_used, cfg)
-        # a refused coarse fix: the fine stage still runs (at 90/270) so the batch stays whole
+        coarse = solve_many("adaptive", fixes, lat_used, cfg)
+        # the nearer of the pair first from the last coarse stop, as the orchestrator does; a
+        # refused coarse fix: the fine stage still runs (at 0/180) so the batch stays whole
         fine = [
-            plan_adaptive_fine(c, d) if isinstance(c, Fix) else plan("two_position", d)[:2]
-            for c in coarse
+            plan_adaptive_fine(c, d, f[-1].angle)
+            if isinstance(c, Fix)
+            else plan("two_position", d)[:2]
+            for c, f in zip(coarse, fixes, strict=True)
         ]
         angles = np.array([[p.angle for p in f] for f in fine])
         more = run.visit(angles, [d, d], ["fine", "fine"], settle=SETTLE)

@@ -12,8 +12,12 @@ from nfs_ros.errors import ConfigError
 #: Quadrant position dwell as a fraction of dwell_time: it resolves the east/west mirror and,
 #: entering the fit with the other dwells, carries the heading near the main axis (γ ≈ θ, θ + π).
 QUADRANT_FRACTION = 0.25
-#: Coarse positions of the adaptive scheme dwell this fraction of dwell_time each (4 of them).
-ADAPTIVE_COARSE_FRACTION = 0.125
+#: The adaptive coarse stage: a0, a0 + 90°, a0 + 180°, dwell_time/6 each (dwell_time/2 in all).
+#: Three positions with the bias unknown fix the heading without ambiguity (a0 and a0 + 180° give
+#: the cosine and the bias, a0 + 90° the sine), and end half a turn from where the table stood:
+#: one move fewer than a full circle of four, and the fine pair is at most 90° away.
+ADAPTIVE_COARSE_POSITIONS = 3
+ADAPTIVE_COARSE_FRACTION = 1.0 / 6.0
 
 
 @dataclass(frozen=True)
@@ -40,7 +44,8 @@ def plan(
         scheme: one of SCHEMES.
         dwell_time: dwell of each main position (s); the symmetric scheme splits its first
             position in two halves (0-180-0 with T/2, T, T/2); the adaptive coarse stage uses
-            four positions of dwell_time/8 (its fine stage comes from plan_adaptive_fine).
+            three positions a0, a0 + 90°, a0 + 180° of dwell_time/6 (its fine stage comes from
+            plan_adaptive_fine).
         resolve_quadrant: add the short 90° position of the two-position schemes.
         positions: number of equally spaced positions of multi_position (≥ 3).
         start_angle: θ of the first position (rad).
@@ -80,22 +85,39 @@ def plan(
         if positions < 3:
             raise ConfigError(f"multi_position needs >= 3 positions, got {positions}")
         return _circle(a0, positions, dwell_time, "main")
-    return _circle(a0, 4, ADAPTIVE_COARSE_FRACTION * dwell_time, "coarse")
+    coarse = ADAPTIVE_COARSE_FRACTION * dwell_time
+    return [
+        PlannedPosition(wrap_2pi(a0 + k * math.pi / 2), coarse, "coarse")
+        for k in range(ADAPTIVE_COARSE_POSITIONS)
+    ]
 
 
 def _circle(a0: float, n: int, dwell: float, role: str) -> list[PlannedPosition]:
     return [PlannedPosition(wrap_2pi(a0 + 2 * math.pi * k / n), dwell, role) for k in range(n)]
 
 
-def plan_adaptive_fine(coarse: Fix, dwell_time: float) -> list[PlannedPosition]:
-    """Stage 2 of the adaptive scheme: the axis east, then west, dwell_time each.
+def plan_adaptive_fine(
+    coarse: Fix, dwell_time: float, here: float | None = None
+) -> list[PlannedPosition]:
+    """Stage 2 of the adaptive scheme: the axis east and west, dwell_time each; the one nearer
+    to the table's angle ``here`` (rad, the last coarse position) first, else east first.
 
-    At θ the axis points at azimuth γ0 − θ, so east (π/2) is θ = γ̂0 − π/2.
+    At θ the axis points at azimuth γ0 − θ, so east (π/2) is θ = γ̂0 − π/2. East-west or
+    west-east gives the same fix (the estimator does not depend on the order of the dwells);
+    the travel differs by up to 180°.
     """
     if not (math.isfinite(dwell_time) and dwell_time > 0.0):
         raise ConfigError(f"dwell_time must be > 0 s, got {dwell_time!r}")
     east = wrap_2pi(coarse.azimuth - math.pi / 2)
-    return [
+    pair = [
         PlannedPosition(east, dwell_time, "fine"),
         PlannedPosition(wrap_2pi(east + math.pi), dwell_time, "fine"),
     ]
+    if here is not None and _travel(here, pair[1].angle) < _travel(here, pair[0].angle):
+        pair.reverse()
+    return pair
+
+
+def _travel(here: float, angle: float) -> float:
+    """The shortest way round from ``here`` to ``angle`` (rad)."""
+    return abs(math.remainder(angle - here, 2 * math.pi))

@@ -485,11 +485,13 @@ class FixSequence:
             raise FixAbortedError(
                 f"adaptive: {len(coarse)} coarse dwells found, expected {coarse_count}"
             )
+        # three positions (0-90-180 from where the table stood) and the bias: one heading
         coarse_fix = solve(
-            "four_position", coarse, latitude=request.latitude, errors=run.config.error_model()
+            "adaptive", coarse, latitude=request.latitude, errors=run.config.error_model()
         )
-        return nearest_first(
-            self.turntable.angle(), plan_adaptive_fine(coarse_fix, request.dwell_time)
+        here = self.turntable.angle()
+        return plan_adaptive_fine(
+            coarse_fix, request.dwell_time, coarse[-1].angle if here is None else here
         )
 
     # -- passive: whatever the streams show ---------------------------------------------------
@@ -596,7 +598,7 @@ def order_for_travel(scheme: str, positions: list[PlannedPosition]) -> list[Plan
       with the drift), and where it is not estimated the drift's variance is in the error
       model (estimators.DRIFT_INFLATION_LIMIT).
     The circles are already shortest; the adaptive fine pair is ordered where it is planned
-    (nearest_first).
+    (schemes.plan_adaptive_fine: the one nearer the last coarse position first).
     """
     if len(positions) >= 3 and positions[-1].role == "quadrant":
         if scheme == "two_position" and len(positions) == 3:
@@ -604,20 +606,6 @@ def order_for_travel(scheme: str, positions: list[PlannedPosition]) -> list[Plan
         if scheme == "symmetric_two_position" and len(positions) == 4:
             return [positions[0], positions[3], positions[1], positions[2]]
     return positions
-
-
-def nearest_first(here: float | None, positions: list[PlannedPosition]) -> list[PlannedPosition]:
-    """A pair of positions with the one nearer to the table's angle ``here`` first (the
-    adaptive fine pair: east-west or west-east gives the same fix; the travel differs by up to
-    180°)."""
-    if here is None or len(positions) != 2:
-        return positions
-    a, b = positions
-
-    def distance(p: PlannedPosition) -> float:
-        return abs(math.remainder(p.angle - here, 2 * math.pi))
-
-    return [b, a] if distance(b) < distance(a) else positions
 
 
 def vehicle_fix(run: FixRun, fix: Fix, dwells: list[Dwell], duration: float) -> VehicleFix:

@@ -25,9 +25,9 @@ def _scheme_dwells(scheme: str, gamma: float, lat: float, **kw: float) -> list[D
     positions = plan(scheme, 60.0)
     angles = [p.angle for p in positions]
     if scheme == "adaptive":  # the fine stage as planned from a (here perfect) coarse fix
-        coarse = solve("four_position", rigid_dwells(gamma, lat, angles, **kw),
+        coarse = solve("adaptive", rigid_dwells(gamma, lat, angles, **kw),
                        latitude=lat, errors=EM)
-        angles += [p.angle for p in plan_adaptive_fine(coarse, 60.0)]
+        angles += [p.angle for p in plan_adaptive_fine(coarse, 60.0, angles[-1])]
     return rigid_dwells(gamma, lat, angles, **kw)
 
 
@@ -186,7 +186,7 @@ def test_the_order_of_the_dwells_does_not_matter(scheme: str) -> None:
     kw = {"base_roll": RAD(1.0), "base_pitch": RAD(-0.5)}
     if scheme == "adaptive":
         dwells = _noisy(_scheme_dwells("adaptive", gamma, lat, **kw), 1e-14, 3)
-        orders = [[0, 1, 2, 3, 5, 4], [5, 4, 3, 2, 1, 0]]
+        orders = [[0, 1, 2, 4, 3], [4, 3, 2, 1, 0]]
     else:
         angles = [0.0, math.pi] + ([math.pi / 2] if scheme == "two_position" else [])
         roles = ["main", "main", "quadrant"][: len(angles)]
@@ -201,6 +201,28 @@ def test_the_order_of_the_dwells_does_not_matter(scheme: str) -> None:
         assert fix.ambiguous == ref.ambiguous
         if ref.ambiguous:
             assert fix.azimuth_alternative == pytest.approx(ref.azimuth_alternative, abs=1e-9)
+
+
+def test_adaptive_coarse_stage_three_stops_one_heading_fine_pair_near() -> None:
+    """The coarse stage is 0-90-180 at dwell_time/6 (dwell_time/2 in all): its three dwells
+    with the bias unknown give one heading at any heading (0/180 the cosine and the bias, 90 the
+    sine), and the fine pair (axis east and west) starts at most 90 deg from the last stop."""
+    coarse = plan("adaptive", 30.0)
+    assert [round(math.degrees(p.angle)) for p in coarse] == [0, 90, 180]
+    assert [p.dwell for p in coarse] == pytest.approx([5.0] * 3)
+    lat = RAD(45.0)
+    for k, gamma in enumerate(RAD(a) for a in range(0, 360, 30)):
+        dwells = _noisy(rigid_dwells(gamma, lat, [p.angle for p in coarse], dwell=5.0),
+                        1e-14, k)
+        fix = solve("adaptive", dwells, latitude=lat, errors=EM)
+        assert not fix.ambiguous
+        assert abs(wrap_pi(fix.azimuth - gamma)) < 5.0 * math.sqrt(fix.variance)
+        first, second = plan_adaptive_fine(fix, 30.0, coarse[-1].angle)
+        assert abs(wrap_pi(first.angle - math.pi)) <= math.pi / 2 + 1e-9
+        assert abs(wrap_pi(second.angle - first.angle)) == pytest.approx(math.pi)
+        # the axis (azimuth γ − θ) east and west
+        axes = sorted(math.degrees(wrap_pi(fix.azimuth - p.angle)) for p in (first, second))
+        assert axes == pytest.approx([-90.0, 90.0])
 
 
 def _noisy(dwells: list[Dwell], var: float, seed: int) -> list[Dwell]:

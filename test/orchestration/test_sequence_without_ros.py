@@ -145,8 +145,9 @@ def test_a_four_position_fix_runs_without_ros() -> None:
 
 @pytest.mark.parametrize("scheme", ["symmetric_two_position", "adaptive"])
 def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
-    """symmetric visits 0-90-180-0 (the quadrant between the mains); adaptive goes to the
-    nearer of its fine pair first. Either way the fix stays within its sigma."""
+    """symmetric visits 0-90-180-0 (the quadrant between the mains); adaptive's coarse stage is
+    0-90-180 and it goes to the nearer of its fine pair first. Either way the fix stays within
+    its sigma."""
     config = OrchestratorConfig.from_mapping(
         {"scheme": scheme, "dwell_time": 4.0, "settle_time": 0.2, "record": False}
     )
@@ -162,14 +163,14 @@ def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
     moves = [round(math.degrees(a)) % 360 for a in rig.moves]
     if scheme == "symmetric_two_position":
         assert moves == [90, 180, 0]  # and the table ends at home: no move back
-    else:
-        assert moves[:3] == [90, 180, 270]
-        fine = moves[3:5]
+    else:  # coarse 0 (no move), 90, 180; then the fine pair, the nearer one within 90 deg
+        assert moves[:2] == [90, 180]
+        fine = moves[2:4]
         assert abs(math.remainder(math.radians(fine[1] - fine[0]), 2 * math.pi)) == (
             pytest.approx(math.pi, abs=0.02)
         )
-        travel = [abs(math.remainder(math.radians(f - 270), 2 * math.pi)) for f in fine]
-        assert travel[0] <= travel[1]
+        travel = [abs(math.remainder(math.radians(f - 180), 2 * math.pi)) for f in fine]
+        assert travel[0] <= travel[1] and travel[0] <= math.pi / 2 + 0.02
     error = math.remainder(published[0].azimuth - rig.azimuth, 2 * math.pi)
     assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
 
