@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from nfs_ros.core import estimators
 from nfs_ros.core.config import PARAM_SPECS, OrchestratorConfig
-from nfs_ros.core.schemes import plan, plan_adaptive_fine
+from nfs_ros.core.schemes import plan, plan_adaptive_fine, planned_stops
 from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.core.types import SCHEMES, Dwell, Fix
 from nfs_ros.core.units import (
@@ -95,8 +95,7 @@ STAGE = TurntableSimConfig(
 
 def dwell_time_for(scheme: str) -> float:
     """dwell_time that makes the scheme dwell TOTAL_TIME in all (quadrant dwell included)."""
-    per_unit = sum(p.dwell for p in plan(scheme, 1.0, positions=MULTI_POSITIONS))
-    return TOTAL_TIME / (per_unit + (2.0 if scheme == "adaptive" else 0.0))
+    return TOTAL_TIME / planned_stops(scheme, 1.0, positions=MULTI_POSITIONS)[1]
 
 
 def known(name: str) -> bool:

@@ -30,12 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from nfs_ros.core.schemes import plan
+from nfs_ros.core.schemes import planned_stops
 from nfs_ros.core.types import SCHEMES
 from nfs_ros.sim.world import SimParams
 
 #: the simulated stage's default acceleration, deg/s² (the overhead part can change it)
 STAGE_ACCELERATION = float(SimParams().turntable__acceleration_deg_per_s2)
+#: the simulated vehicle's heading, deg (the overhead part can change it)
+SIM_AZIMUTH = float(SimParams().azimuth_deg)
 TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 5.0, "overhead": 0.10}
 
 
@@ -51,6 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=STAGE_ACCELERATION,
         help="overhead: the simulated stage's acceleration, deg/s^2 (its rate stays 90 deg/s)",
+    )
+    parser.add_argument(
+        "--azimuth",
+        type=float,
+        default=SIM_AZIMUTH,
+        help="overhead: the simulated heading, deg (the adaptive fine pair, so its travel, "
+        "follows it)",
     )
 
 
@@ -69,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
         _emit(row, args.json)
     if "overhead" in parts:
         schemes = [s.strip() for s in args.schemes.split(",") if s.strip()]
-        for row in bench_overhead(schemes, args.overhead_dwell, args.stage_acceleration):
+        for row in bench_overhead(
+            schemes, args.overhead_dwell, args.stage_acceleration, args.azimuth
+        ):
             rows.append(row)
             _emit(row, args.json)
     return 0
@@ -245,8 +256,10 @@ def bench_overhead(
     schemes: list[str],
     dwell: float,
     acceleration: float = STAGE_ACCELERATION,
+    azimuth: float = SIM_AZIMUTH,
 ) -> list[dict[str, Any]]:
-    """Each scheme once in the simulated system; overhead against the planned dwell time."""
+    """Each scheme once in the simulated system (the vehicle heading ``azimuth`` deg); overhead
+    against the planned dwell time."""
     import domain_coordinator
     from nfs_interfaces.srv import FindNorth
     from rclpy.node import Node
@@ -263,7 +276,10 @@ def bench_overhead(
                 sim=True,
                 overrides={
                     "orchestrator": {"bag_dir": tmp, "stream_timeout": 5.0},
-                    "sim": {"sim.turntable.acceleration_deg_per_s2": acceleration},
+                    "sim": {
+                        "sim.turntable.acceleration_deg_per_s2": acceleration,
+                        "sim.azimuth_deg": azimuth,
+                    },
                 },
             ),
             context=context,
@@ -287,6 +303,7 @@ def bench_overhead(
                 planned = _planned_dwell(scheme, dwell, config)
                 row: dict[str, Any] = {"part": "overhead", "scheme": scheme}
                 row["stage_acceleration_deg_per_s2"] = acceleration
+                row["azimuth_deg"] = azimuth
                 if answer is None or not answer.success:
                     row["error"] = answer.message if answer is not None else "no answer"
                 else:
@@ -370,13 +387,9 @@ def _settle_time(bag: Path, config: Any) -> float:
 
 
 def _planned_dwell(scheme: str, dwell: float, config: Any) -> float:
-    positions = plan(
+    return planned_stops(
         scheme,
         dwell,
         resolve_quadrant=config.resolve_quadrant,
         positions=config.multi_position_count,
-    )
-    total = sum(p.dwell for p in positions)
-    if scheme == "adaptive":
-        total += 2 * dwell  # the fine stage: two positions of dwell_time each
-    return total
+    )[1]

@@ -8,10 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from nfs_ros.core.schemes import plan
-
-#: Positions the adaptive scheme adds after its coarse stage (east, west; dwell_time each).
-ADAPTIVE_FINE_POSITIONS = 2
+from nfs_ros.core.schemes import planned_stops
 
 
 @dataclass(frozen=True)
@@ -44,11 +41,8 @@ def fix_time(
     Raises:
         ConfigError: unknown scheme or a non-positive dwell (from :func:`plan`).
     """
-    stops = plan(scheme, dwell_time, resolve_quadrant=resolve_quadrant, positions=positions)
-    dwells = sum(p.dwell for p in stops)
-    count = len(stops)
-    if scheme == "adaptive":
-        count += ADAPTIVE_FINE_POSITIONS
-        dwells += ADAPTIVE_FINE_POSITIONS * dwell_time
+    count, dwells = planned_stops(
+        scheme, dwell_time, resolve_quadrant=resolve_quadrant, positions=positions
+    )
     measuring = dwells + count * settle_time
     return FixTime(count, measuring, measuring + (count + 1) * rotate_timeout)

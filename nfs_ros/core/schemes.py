@@ -18,6 +18,8 @@ QUADRANT_FRACTION = 0.25
 #: one move fewer than a full circle of four, and the fine pair is at most 90° away.
 ADAPTIVE_COARSE_POSITIONS = 3
 ADAPTIVE_COARSE_FRACTION = 1.0 / 6.0
+#: Positions the adaptive scheme adds after its coarse stage (east, west; dwell_time each).
+ADAPTIVE_FINE_POSITIONS = 2
 
 
 @dataclass(frozen=True)
@@ -90,6 +92,19 @@ def plan(
         PlannedPosition(wrap_2pi(a0 + k * math.pi / 2), coarse, "coarse")
         for k in range(ADAPTIVE_COARSE_POSITIONS)
     ]
+
+
+def planned_stops(
+    scheme: str, dwell_time: float, *, resolve_quadrant: bool = True, positions: int = 4
+) -> tuple[int, float]:
+    """How many stops the plan makes and how long it dwells in all (s), the adaptive fine stage
+    included (arguments as for :func:`plan`)."""
+    stops = plan(scheme, dwell_time, resolve_quadrant=resolve_quadrant, positions=positions)
+    count, total = len(stops), sum(p.dwell for p in stops)
+    if scheme == "adaptive":
+        count += ADAPTIVE_FINE_POSITIONS
+        total += ADAPTIVE_FINE_POSITIONS * dwell_time
+    return count, total
 
 
 def _circle(a0: float, n: int, dwell: float, role: str) -> list[PlannedPosition]:
