@@ -19,6 +19,7 @@
     stall_timeout: 1.0          # s busy with an unchanged angle that counts as a stall
     position_tolerance_deg: 0.01  # arrival tolerance
     poll_rate_hz: 20.0          # position polls per second; each is published (>= 10 Hz)
+    moving_poll_rate_hz: 100.0  # ... while a move is under way (the dwells end and start on these)
     reply_timeout: 0.5          # s to wait for the controller's reply to a command
     use_checksum: true          # append and require Zaber checksums (comm.checksum 1)
     reconnect_max: 2.0          # s, longest wait between attempts to reopen a vanished port

@@ -1,12 +1,14 @@
 """turntable: Zaber ASCII rotary stage -> ``turntable/joint_states`` and ``turntable/rotate``.
 
-A poll thread asks the controller for its position (``get pos``) at ``poll_rate_hz`` and publishes
-every answer as a JointState (so ≥ 10 Hz and at every change). The ``turntable/rotate`` service
-(nfs_interfaces/srv/Rotate) refuses NaN/inf and targets outside the limits with a clear message,
-sends ``move abs``, and watches the polled state until the encoder angle is within tolerance
-(success), the controller raises a fault flag, the table stops short, the angle stops changing
-while busy for ``stall_timeout`` s (stall), or the timeout passes; in every failure it sends
-``stop`` and answers success=false with the reason and the encoder angle reached.
+A poll thread asks the controller for its position (``get pos``) at ``poll_rate_hz``
+(``moving_poll_rate_hz`` while a move is under way, from the poll right after ``move abs``) and
+publishes every answer as a JointState (so ≥ 10 Hz and at every change). The
+``turntable/rotate`` service (nfs_interfaces/srv/Rotate) refuses NaN/inf and targets outside the
+limits with a clear message, sends ``move abs``, and watches the polled state until the encoder
+angle is within tolerance (success), the controller raises a fault flag, the table stops short,
+the angle stops changing while busy for ``stall_timeout`` s (stall), or the timeout passes; in
+every failure it sends ``stop`` and answers success=false with the reason and the encoder angle
+reached.
 
 ``turntable/stop`` (std_srvs/Trigger) sends the stage's ``stop`` at once and ends a move in
 progress (its Rotate call answers success=false, "stopped on request"): a cancelled fix does not
@@ -62,6 +64,7 @@ class TurntableConfig:
     stall_timeout: float  # s
     tolerance: float  # rad
     poll_period: float  # s
+    moving_poll_period: float  # s, while a move is under way
     reply_timeout: float  # s
     checksum: bool
 
@@ -111,6 +114,8 @@ class Turntable(SerialDriverNode):
         self._state: TableState | None = None
         self._poll_thread: threading.Thread | None = None
         self._poll_stop = threading.Event()
+        self._poll_wake = threading.Event()  # poll now (a move was sent, or stopping)
+        self._moving = threading.Event()  # a move is under way: poll at moving_poll_period
         self._srv: Any = None
         self._stop_srv: Any = None
         self._group = MutuallyExclusiveCallbackGroup()
@@ -148,6 +153,8 @@ class Turntable(SerialDriverNode):
                 finite("position_tolerance_deg", self.param("position_tolerance_deg"))
             ),
             poll_period=1.0 / finite("poll_rate_hz", self.param("poll_rate_hz")),
+            moving_poll_period=1.0
+            / finite("moving_poll_rate_hz", self.param("moving_poll_rate_hz")),
             reply_timeout=finite("reply_timeout", self.param("reply_timeout")),
             checksum=bool(self.param("use_checksum")),
         )
@@ -170,6 +177,7 @@ class Turntable(SerialDriverNode):
 
     def destroy_endpoints(self) -> None:
         self._poll_stop.set()
+        self._poll_wake.set()
         if self._poll_thread is not None:
             self._poll_thread.join(timeout=5.0)
             self._poll_thread = None
@@ -264,12 +272,15 @@ class Turntable(SerialDriverNode):
         next_t = time.monotonic()
         while not self._poll_stop.is_set():
             self._poll_once()
-            next_t += cfg.poll_period
+            moving = self._moving.is_set()
+            next_t += cfg.moving_poll_period if moving else cfg.poll_period
             delay = next_t - time.monotonic()
             if delay < 0:
                 next_t = time.monotonic()
                 delay = 0.0
-            self._poll_stop.wait(delay)
+            if self._poll_wake.wait(delay):  # a move just sent: its first states at once
+                self._poll_wake.clear()
+                next_t = time.monotonic()
 
     # ---- the service ----
 
@@ -304,13 +315,22 @@ class Turntable(SerialDriverNode):
         timeout = req.timeout if req.timeout > 0 else cfg.default_timeout
         self.moves += 1
         self._stop_requested.clear()
+        self._poll_once()  # the table still, as late as can be: the dwell before the move ends
         try:
             reply = self._request(f"move abs {cfg.counts(target)}")
         except DeviceError as exc:
             return self._fail(resp, str(exc))
         if reply.rejected:
             return self._fail(resp, f"controller rejected the move: {reply.data}")
-        return self._watch_move(resp, target, timeout)
+        # while the table moves, poll fast: the last state seen still ends the dwell before the
+        # move, the first seen stopped starts the next (at poll_rate_hz they were up to a
+        # poll off the motion, idle measuring lost at every move)
+        self._moving.set()
+        self._poll_wake.set()
+        try:
+            return self._watch_move(resp, target, timeout)
+        finally:
+            self._moving.clear()
 
     def _watch_move(self, resp: Any, target: float, timeout: float) -> Any:
         cfg = self.config

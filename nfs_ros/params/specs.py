@@ -112,6 +112,14 @@ TURNTABLE_PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("position_tolerance_deg", 0.01, "arrival tolerance, degrees", 0.0, 10.0),
     ParamSpec("poll_rate_hz", 20.0, "position polls (and joint_states) per second", 10.0, 200.0),
+    ParamSpec(
+        "moving_poll_rate_hz",
+        100.0,
+        "position polls (and joint_states) per second while a move is under way: where the "
+        "table was last seen still and first seen stopped bound the dwells",
+        10.0,
+        500.0,
+    ),
     ParamSpec("reply_timeout", 0.5, "s to wait for the controller's reply", 0.01, 10.0),
     ParamSpec("use_checksum", True, "append and require Zaber checksums"),
 )

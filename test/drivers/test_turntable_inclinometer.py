@@ -206,3 +206,26 @@ def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap
             assert step == pytest.approx(round(step / period) * period, abs=2e-3 * step)
         assert [round(step / period) for step in steps].count(2) == 1
         assert sum(round(step / period) for step in steps) == len(steps) + 1
+
+
+def test_a_move_is_polled_fast_and_bounded_by_fresh_still_states(
+    table: tuple[Turntable, Node, Any],
+) -> None:
+    """While a move is under way the table is polled at moving_poll_rate_hz (100, not the idle
+    20 Hz), and a still state is published after the request arrived, just before the motion:
+    the dwells on either side end and start on these states."""
+    _, probe, client = table
+    joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
+    assert joints.wait_for(lambda m: len(m) >= 3)
+    sent = probe.get_clock().now().nanoseconds * 1e-9
+    resp = _call(probe, client, math.radians(90.0))
+    assert resp.success, resp.message
+    assert joints.wait_for(lambda m: abs(m[-1].position[0] - math.radians(90.0)) < 1e-3)
+    states = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[0])
+              for m in joints.messages]  # fmt: skip
+    still = [t for t, p in states if abs(p) < 1e-6 and t >= sent]
+    assert still, "no still state between the request and the motion"
+    arrived = min(t for t, p in states if abs(p - math.radians(90.0)) < 1e-4)
+    moving = [t for t, p in states if max(still) < t < arrived]
+    span = arrived - max(still)  # 90 deg at 90 deg/s and 360 deg/s^2: about 1.25 s
+    assert len(moving) >= 0.4 * 100.0 * span, (len(moving), span)
