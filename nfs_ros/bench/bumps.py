@@ -74,7 +74,7 @@ def _setting() -> Setting:
     return Setting("kvh", dict(ALL_SOURCES), 0.95 * limit, colored=True)
 
 
-class _Feed:
+class RecordingFeed:
     """Feeds the new parts of a recording into a segmenter, chunk by chunk (as live)."""
 
     def __init__(self, run: FixRun, segmenter: DwellSegmenter) -> None:
@@ -118,7 +118,7 @@ def one_fix(
     positions = plan(scheme, DWELL, positions=6)
     where = rng.integers(0, len(positions), bumps)
     segmenter = DwellSegmenter.for_config(config)
-    feed = _Feed(run, segmenter)
+    feed = RecordingFeed(run, segmenter)
     dt = 1.0 / RATE_HZ
     failure = ""
     table = run.table
