@@ -1,7 +1,7 @@
 """Accuracy on demand: how long to measure and where, until the predicted σ reaches a target.
 
-A fix on demand starts as the adaptive scheme does (a coarse full circle, four short dwells), then
-measures with the sensitive axis east and west: the schedule whose white-noise error is the
+A fix on demand starts with three short coarse stops (0°, 90°, 180°: enough to place the axis),
+then measures with the sensitive axis east and west: the schedule whose white-noise error is the
 Cramér–Rao minimum N/(Ω_h·√T) (THEORY.md), with the scale-factor and latitude errors (∝ cot γ)
 vanishing there. The fine stage runs in legs of pairs A B | B A | A B ... (a repeated side extends
 the dwell in place, without a move; the order cancels a linear drift as 0-180-180-0 does).
@@ -27,7 +27,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from nfs_ros.core.estimators import solve
+from nfs_ros.core.estimators import batch_input, noise_level, solve
 from nfs_ros.core.schemes import PlannedPosition
 from nfs_ros.core.types import Dwell, ErrorModel, Fix
 from nfs_ros.core.units import EARTH_RATE, wrap_2pi
@@ -46,9 +46,11 @@ CHECK_PERIOD = 1.0
 LOOK_EARLY = 0.9
 LOOK_MAX_GAP = 10.0
 SIDE = math.radians(30.0)  # a dwell within this of east (west) counts as measured there
-#: The coarse circle takes this share of the white-noise time the target needs (its data also
-#: count in the fix: each coarse second is worth half a fine one, so the loss is half of it).
-COARSE_SHARE = 0.1
+#: The coarse stops take this share of the white-noise time the target needs, COARSE_MIN_DWELL
+#: at least (their data count in the fix, each second worth about half a fine one). They only
+#: place the east-west axis: 3 x 2 s give the heading to a few degrees at KVH grade, and an axis
+#: 5° off costs under 1 % of a fine dwell's worth (cos² 5°); the fine pairs re-plan from there.
+COARSE_SHARE = 0.03
 COARSE_MIN_DWELL = 2.0  # s per coarse position at least (a noise estimate per dwell)
 COARSE_MAX_DWELL = 60.0  # s per coarse position at most
 LEG_MIN = 2.0  # s, the shortest fine leg planned
@@ -61,7 +63,13 @@ END_MARGIN = 3.0
 #: samples trimmed to the last joint state) must still meet the target.
 STOP_MARGIN = 0.002
 SCHEME = "adaptive"  # what an on-demand fix is solved and named as
-COARSE_POSITIONS = 4
+#: The budget terms measuring longer reduces: the white noise and the drifting bias (bias
+#: instability, rate random walk, drift: what the bias does between dwells is the more
+#: uncertain the shorter and fewer they are); every other term is the floor.
+TIME_REDUCED = ("noise", "drift")
+#: Three coarse stops (the heading and the bias from the fewest), the first where the table
+#: stands: 180° of travel, and the nearer fine side is at most 90° from the last.
+COARSE_ANGLES = tuple(math.radians(a) for a in (0.0, 90.0, 180.0))
 SAME_ANGLE = math.radians(1.0)  # the table within this of a side: measure there, no move
 
 
@@ -81,9 +89,11 @@ class Prediction:
     Attributes:
         fix: the fix (azimuth, variance, budget).
         sigma: predicted 1σ of the heading (rad).
-        noise_sigma: the gyro-noise part (rad): it shrinks as 1/√T.
+        noise_sigma: the part measuring longer reduces (rad): white noise (as 1/√T) and the
+            drifting bias (TIME_REDUCED).
         floor_sigma: every other source (rad).
-        density: the white-noise density N² the fix used, pooled from the data ((rad/s)²·s).
+        density: the white-noise density N² the fix used (estimators.noise_level: the
+            configured ARW² unless the data show significantly more; (rad/s)²·s).
     """
 
     fix: Fix
@@ -100,15 +110,15 @@ def predict(dwells: Sequence[Dwell], latitude: float, errors: ErrorModel) -> Pre
         fix = solve(SCHEME, dwells, latitude=latitude, errors=errors)
     except EstimationError:
         return None
-    noise = fix.budget.get("noise", 0.0)
-    time = sum(d.duration for d in dwells)
-    pooled = sum(d.mean_rate_variance * d.duration**2 for d in dwells) / time if time else 0.0
+    noise = sum(fix.budget.get(k, 0.0) for k in TIME_REDUCED)
     return Prediction(
         fix=fix,
         sigma=math.sqrt(fix.variance),
         noise_sigma=math.sqrt(noise),
         floor_sigma=math.sqrt(max(fix.variance - noise, 0.0)),
-        density=max(pooled, errors.arw**2),
+        # the fix's own: the configured ARW² unless the data show significantly more (a
+        # density pooled from few batches scatters by tens of % and would plan legs too long)
+        density=float(noise_level(batch_input(dwells, latitude), errors)[0]),
     )
 
 
@@ -155,17 +165,14 @@ class DemandPlanner:
     # -- the plan ------------------------------------------------------------------------------
 
     def coarse_plan(self) -> list[PlannedPosition]:
-        """Four positions around the circle; each a share of the time the target needs (from
-        the configured ARW), or of the budget when that is shorter or there is no target."""
+        """The COARSE_ANGLES; each a share of the time the target needs (from the configured
+        ARW), or of the budget when that is shorter or there is no target."""
         need = self.demand.budget
         if self.demand.target > 0.0:
             need = min(need, white_time(self.demand.target, self.errors.arw**2, self.latitude))
-        each = COARSE_SHARE * need / COARSE_POSITIONS
+        each = COARSE_SHARE * need / len(COARSE_ANGLES)
         each = min(max(each, COARSE_MIN_DWELL, self.min_dwell), COARSE_MAX_DWELL)
-        return [
-            PlannedPosition(2.0 * math.pi * k / COARSE_POSITIONS, each, "coarse")
-            for k in range(COARSE_POSITIONS)
-        ]
+        return [PlannedPosition(angle, each, "coarse") for angle in COARSE_ANGLES]
 
     def next_leg(
         self, dwells: Sequence[Dwell], here: float, remaining: float, move_cost: float

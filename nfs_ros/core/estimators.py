@@ -278,15 +278,22 @@ def _posterior_variance(
 # -- the data -------------------------------------------------------------------------------
 
 
-def _noise_variance(b: BatchInput, errors: ErrorModel) -> Array:
-    """Variance of each dwell mean from white noise: pooled data vs the ARW floor."""
+def noise_level(b: BatchInput, errors: ErrorModel) -> Array:
+    """Per fix, the white-noise density N² ((rad/s)²·s) its dwells are weighted with: the data's
+    pooled density where it is significantly above the configured ARW², else the ARW²."""
     dur = b.t_end - b.t_start
     dens = b.rate_var * dur  # N² estimate per dwell
     pooled = (dens * dur).sum(axis=1) / dur.sum(axis=1)
     floor = errors.arw**2
     nu = BATCH_DOF * b.theta.shape[1]
     significant = pooled > floor * (1.0 + NOISE_SIGNIFICANCE * math.sqrt(2.0 / nu))
-    level = np.where(significant | (floor <= 0.0), np.maximum(pooled, floor), floor)
+    return np.asarray(np.where(significant | (floor <= 0.0), np.maximum(pooled, floor), floor))
+
+
+def _noise_variance(b: BatchInput, errors: ErrorModel) -> Array:
+    """Variance of each dwell mean from white noise: pooled data vs the ARW floor."""
+    dur = b.t_end - b.t_start
+    level = noise_level(b, errors)
     per = level[:, None] / dur
     outlier = b.rate_var > 3.0 * per
     return np.asarray(np.maximum(np.where(outlier, b.rate_var, per), _MIN_VARIANCE))
