@@ -280,13 +280,18 @@ def _posterior_variance(
 
 def noise_level(b: BatchInput, errors: ErrorModel) -> Array:
     """Per fix, the white-noise density N² ((rad/s)²·s) its dwells are weighted with: the data's
-    pooled density where it is significantly above the configured ARW², else the ARW²."""
+    pooled density where it is significantly above the configured ARW², else the ARW².
+
+    The pool weights each dwell's estimate by its duration, so its degrees of freedom are those
+    of the effective number of dwells (Σd)²/Σd², not of their count: a few long dwells and many
+    short ones (a fix on demand, the adaptive scheme) pool as few (with the count, a white-noise
+    fix of such dwells passed for noisier 2-3 % of the time, at a 0.2 % design rate)."""
     dur = b.t_end - b.t_start
     dens = b.rate_var * dur  # N² estimate per dwell
     pooled = (dens * dur).sum(axis=1) / dur.sum(axis=1)
     floor = errors.arw**2
-    nu = BATCH_DOF * b.theta.shape[1]
-    significant = pooled > floor * (1.0 + NOISE_SIGNIFICANCE * math.sqrt(2.0 / nu))
+    nu = BATCH_DOF * dur.sum(axis=1) ** 2 / (dur**2).sum(axis=1)
+    significant = pooled > floor * (1.0 + NOISE_SIGNIFICANCE * np.sqrt(2.0 / nu))
     return np.asarray(np.where(significant | (floor <= 0.0), np.maximum(pooled, floor), floor))
 
 

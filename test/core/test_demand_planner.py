@@ -1,9 +1,11 @@
 """The on-demand planner's decisions (nfs_ros/core/demand.py): its coarse stops and the noise
-density it plans with. Data from rigid-body rotations (rigid_body.py)."""
+density it plans with (the estimator's own, estimators.noise_level). Data from rigid-body
+rotations (rigid_body.py)."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 from rigid_body import rigid_dwells
@@ -11,6 +13,7 @@ from rigid_body import rigid_dwells
 from nfs_ros.core import demand
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.demand import Demand, DemandPlanner, predict, white_time
+from nfs_ros.core.estimators import batch_input, noise_level
 
 LATITUDE = math.radians(45.0)
 ERRORS = OrchestratorConfig.from_mapping({"gyro.arw_deg_per_sqrt_h": 0.012}).error_model()
@@ -48,3 +51,22 @@ def test_the_planner_plans_with_the_noise_density_the_fix_itself_uses(
     prediction = predict(dwells, LATITUDE, ERRORS)
     assert prediction is not None
     assert prediction.density == pytest.approx(planned * ERRORS.arw**2, rel=1e-6)
+
+
+def test_a_few_long_dwells_among_short_ones_pool_as_few() -> None:
+    """The noise pool weights dwells by duration: two long dwells and seven short ones have
+    about 2.5 dwells' worth of degrees of freedom, and 1.5x the ARW's variance in every one is
+    within their scatter (with the count of 9 it passed as significant)."""
+    lengths = [2.0, 2.0, 2.0, 60.0, 60.0, 2.0, 2.0, 2.0, 2.0]
+    angles = [k * math.pi / 2 for k in range(len(lengths))]
+    dwells = [
+        replace(d, duration=t, t_end=d.t_start + t, mean_rate_variance=1.5 * ERRORS.arw**2 / t)
+        for d, t in zip(rigid_dwells(1.0, LATITUDE, angles), lengths, strict=True)
+    ]
+    level = noise_level(batch_input(dwells, LATITUDE), ERRORS)[0]
+    assert level == pytest.approx(ERRORS.arw**2, rel=1e-9)
+    # the same excess in dwells of equal length (9 dwells' worth) is significant
+    equal = [replace(d, mean_rate_variance=1.5 * ERRORS.arw**2 / d.duration)
+             for d in rigid_dwells(1.0, LATITUDE, angles)]  # fmt: skip
+    level = noise_level(batch_input(equal, LATITUDE), ERRORS)[0]
+    assert level == pytest.approx(1.5 * ERRORS.arw**2, rel=1e-9)
