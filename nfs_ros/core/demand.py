@@ -48,10 +48,10 @@ LOOK_MAX_GAP = 10.0
 SIDE = math.radians(30.0)  # a dwell within this of east (west) counts as measured there
 #: The coarse stops take this share of the white-noise time the target needs, COARSE_MIN_DWELL
 #: at least (their data count in the fix, each second worth about half a fine one). They only
-#: place the east-west axis: 3 x 2 s give the heading to a few degrees at KVH grade, and an axis
+#: place the east-west axis: 3 x 1 s give the heading to a few degrees at KVH grade, and an axis
 #: 5° off costs under 1 % of a fine dwell's worth (cos² 5°); the fine pairs re-plan from there.
 COARSE_SHARE = 0.03
-COARSE_MIN_DWELL = 2.0  # s per coarse position at least (a noise estimate per dwell)
+COARSE_MIN_DWELL = 1.0  # s per coarse position at least (the segmenter keeps ≥ min_dwell)
 COARSE_MAX_DWELL = 60.0  # s per coarse position at most
 LEG_MIN = 2.0  # s, the shortest fine leg planned
 #: A pair measures this share of the time the target still needs: A B | B A | ... in legs of
