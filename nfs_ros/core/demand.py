@@ -14,7 +14,7 @@ CHECK_PERIOD s of measuring; the fix ends with one of the STOP_* reasons:
 
 - ``target``: the predicted σ is at or below the target;
 - ``max_time``: the budget leaves no room for more measuring (moves and settling included);
-- ``floor``: the sources that time does not reduce (tilt, indexing, latitude, drift...) already
+- ``floor``: the sources that time does not reduce (tilt, indexing, latitude...) already
   exceed the target after a fine pair: more measuring cannot reach it.
 
 Nothing here runs a clock or a device: the driver tells the planner what time it is and where
@@ -308,7 +308,7 @@ def describe_stop(reason: str, demand: Demand, sigma: float, elapsed: float) -> 
     if reason == STOP_FLOOR:
         return (
             f"target {target:.3f} deg below what time can reach: the sources measuring does not "
-            f"reduce (tilt, indexing, latitude, drift) give {got:.3f} deg already"
+            f"reduce (tilt, indexing, latitude) give {got:.3f} deg already"
         )
     if reason == STOP_MAX_TIME:
         if demand.target > 0.0:

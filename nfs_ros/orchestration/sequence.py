@@ -258,7 +258,7 @@ class FixSequence:
     async def _measure_on_demand(
         self, run: FixRun, feedback: Feedback | None, cancelled: Callable[[], bool]
     ) -> VehicleFix:
-        """The coarse circle, then fine legs as core.demand.DemandPlanner decides them, until it
+        """The coarse stops, then fine legs as core.demand.DemandPlanner decides them, until it
         says stop; then the dwells are closed and solved as a plan's are (the bag replays to the
         same fix: every dwell counts, whatever ended it)."""
         config, request = run.config, run.request
