@@ -226,10 +226,14 @@ class DemandPlanner:
         white = target**2 - prediction.floor_sigma**2
         if white <= 0.0:
             return LEG_MIN * 2.0  # the floor decides (stop() says so after this pair)
+        # the configured ARW's density, not the data's: a short dwell just after a move scatters
+        # more (the stage's ringing left after the settle test: 1.3-2x for 1-s dwells), and a
+        # pair sized from that runs far too long; a truly higher density costs one more pair
+        density = self.errors.arw**2 if self.errors.arw > 0.0 else prediction.density
         have = prediction.noise_sigma
         return max(
-            white_time(math.sqrt(white), prediction.density, self.latitude)
-            - white_time(have, prediction.density, self.latitude),
+            white_time(math.sqrt(white), density, self.latitude)
+            - white_time(have, density, self.latitude),
             0.0,
         )
 

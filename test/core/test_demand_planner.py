@@ -70,3 +70,24 @@ def test_a_few_long_dwells_among_short_ones_pool_as_few() -> None:
              for d in rigid_dwells(1.0, LATITUDE, angles)]  # fmt: skip
     level = noise_level(batch_input(equal, LATITUDE), ERRORS)[0]
     assert level == pytest.approx(1.5 * ERRORS.arw**2, rel=1e-9)
+
+
+def test_a_noisy_coarse_stage_does_not_stretch_the_first_fine_pair() -> None:
+    """Short dwells just after a move scatter more (the stage's ringing left after the settle
+    test); the first pair is sized by the configured ARW, not by that scatter: about as long as
+    after quiet coarse dwells (a 5x density would make it 5x as long)."""
+    target = math.radians(0.3)
+
+    def first_leg(excess: float) -> float:
+        planner = DemandPlanner(Demand(target, 3600.0), latitude=LATITUDE, errors=ERRORS)
+        coarse = planner.coarse_plan()
+        length = coarse[0].dwell
+        dwells = rigid_dwells(
+            1.0, LATITUDE, [p.angle for p in coarse], dwell=length,
+            rate_variance=excess * ERRORS.arw**2 / length,
+        )  # fmt: skip
+        return planner.next_leg(dwells, coarse[-1].angle, 3600.0, 5.0).dwell
+
+    quiet, noisy = first_leg(1.0), first_leg(5.0)
+    assert quiet > 10.0 * demand.LEG_MIN
+    assert noisy < 1.2 * quiet
