@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from nfs_ros.core.estimators import batch_input, noise_level, solve
 from nfs_ros.core.schemes import PlannedPosition
 from nfs_ros.core.types import Dwell, ErrorModel, Fix
-from nfs_ros.core.units import EARTH_RATE, wrap_2pi
+from nfs_ros.core.units import EARTH_RATE, angle_between, wrap_2pi
 from nfs_ros.errors import EstimationError
 
 STOP_PLAN = "plan"  # a fixed scheme: its plan done
@@ -199,12 +199,11 @@ class DemandPlanner:
             raise EstimationError("on demand: the coarse stage gives no heading to plan from")
         east = wrap_2pi(prediction.fix.azimuth - math.pi / 2)  # θ with the axis east
         west = wrap_2pi(east + math.pi)
-        first, second = (
-            (east, west) if _distance(here, east) <= _distance(here, west) else (west, east)
-        )
+        near_east = angle_between(here, east) <= angle_between(here, west)
+        first, second = (east, west) if near_east else (west, east)
         # A B | B A: a pair after the first starts where the table stands (the side its last
         # leg measured), extending that dwell; so does the first one when the table is there
-        extend = self._pairs_started > 0 or _distance(here, first) < SAME_ANGLE
+        extend = self._pairs_started > 0 or angle_between(here, first) < SAME_ANGLE
         if extend:
             first = here
         need = self._time_needed(prediction)
@@ -276,12 +275,12 @@ class DemandPlanner:
         white = target**2 - prediction.floor_sigma**2
         if target > 0.0 and white > 0.0 and dwells:
             east = wrap_2pi(prediction.fix.azimuth - math.pi / 2)
-            a = sum(d.duration for d in dwells if _distance(d.angle, east) < SIDE)
-            b = sum(d.duration for d in dwells if _distance(d.angle, east + math.pi) < SIDE)
+            a = sum(d.duration for d in dwells if angle_between(d.angle, east) < SIDE)
+            b = sum(d.duration for d in dwells if angle_between(d.angle, east + math.pi) < SIDE)
             here = dwells[-1].angle
-            if _distance(here, east + math.pi) < SIDE:
+            if angle_between(here, east + math.pi) < SIDE:
                 a, b = b, a  # a: the side the table stands at
-            if _distance(here, east) < SIDE or _distance(here, east + math.pi) < SIDE:
+            if angle_between(here, east) < SIDE or angle_between(here, east + math.pi) < SIDE:
                 have = white_time(prediction.noise_sigma, prediction.density, self.latitude)
                 other = have - (4.0 * a * b / (a + b) if a + b > 0.0 else 0.0)
                 need = white_time(math.sqrt(white), prediction.density, self.latitude) - other
@@ -297,10 +296,6 @@ class DemandPlanner:
             return 0.0
         need = self._time_needed(self.prediction)
         return measured / (measured + need) if measured + need > 0.0 else 1.0
-
-
-def _distance(a: float, b: float) -> float:
-    return abs(math.remainder(a - b, 2.0 * math.pi))
 
 
 def describe_stop(reason: str, demand: Demand, sigma: float, elapsed: float) -> str:

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from nfs_ros.core.types import SCHEMES, Fix
-from nfs_ros.core.units import wrap_2pi
+from nfs_ros.core.units import angle_between, wrap_2pi
 from nfs_ros.errors import ConfigError
 
 #: Quadrant position dwell as a fraction of dwell_time: it resolves the east/west mirror and,
@@ -128,11 +128,6 @@ def plan_adaptive_fine(
         PlannedPosition(east, dwell_time, "fine"),
         PlannedPosition(wrap_2pi(east + math.pi), dwell_time, "fine"),
     ]
-    if here is not None and _travel(here, pair[1].angle) < _travel(here, pair[0].angle):
-        pair.reverse()
+    if here is not None:
+        pair.sort(key=lambda p: angle_between(here, p.angle))  # stable: a tie keeps east first
     return pair
-
-
-def _travel(here: float, angle: float) -> float:
-    """The shortest way round from ``here`` to ``angle`` (rad)."""
-    return abs(math.remainder(angle - here, 2 * math.pi))

@@ -60,6 +60,11 @@ def wrap_pi(a: Num) -> Num:
     return float(w) if np.ndim(w) == 0 else w  # type: ignore[return-value]
 
 
+def angle_between(a: float, b: float) -> float:
+    """The shortest way round from angle ``a`` to ``b`` (rad, in [0, π])."""
+    return abs(math.remainder(b - a, 2.0 * math.pi))
+
+
 def azimuth_to_yaw_enu(azimuth: Num) -> Num:
     """Azimuth (clockwise from north) → REP-103 yaw (counter-clockwise from east), (-π, π]."""
     return wrap_pi(math.pi / 2.0 - azimuth)
