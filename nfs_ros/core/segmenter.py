@@ -10,7 +10,9 @@ orchestrator replays to the same dwells and the same fix.
 
 Samples may arrive before the joint state that covers them (different topics, different
 latencies): they wait in a bounded queue. A closed segment becomes a Dwell once the gyro stream
-(and the tilt stream, once one was seen) has passed its end, so late samples are never lost.
+(and the tilt stream, once one was seen) has passed its end, so late samples are never lost; the
+tilt stream's stamps are evenly spaced, so it has passed once its latest is within half its
+spacing of the end (TILT_NEXT_SHARE).
 """
 
 from __future__ import annotations
@@ -45,6 +47,11 @@ SETTLE_BLOCKS = 8
 SETTLE_F_LIMIT = 2.0
 #: Fewer samples per block than this: no test (the upper bound settle_time decides).
 SETTLE_MIN_BLOCK_SAMPLES = 4
+#: The tilt stream has passed a segment's end once its latest stamp is within this share of
+#: its least spacing of the end: the inclinometer's stamps are evenly spaced (a clock of its
+#: output rate, nfs_ros/protocols/sample_clock.py), so none can come between (at 5 Hz the
+#: dwell is final up to 200 ms sooner, 75 ms on average, than on the next report).
+TILT_NEXT_SHARE = 0.5
 
 
 class SettleTest:
@@ -419,6 +426,7 @@ class DwellSegmenter:
         self._latest_joint: float | None = None
         self._latest_rate = -math.inf
         self._latest_tilt: float | None = None  # None: no tilt stream seen
+        self._tilt_spacing = 0.0  # least step between consecutive tilt stamps seen (s)
         self._dwells: list[Dwell] = []
         self._skipped: list[str] = []
         self._closed = False
@@ -546,6 +554,12 @@ class DwellSegmenter:
             ts, rl, pt = ts[keep], rl[keep], pt[keep]
         if ts.size == 0:
             return
+        previous = () if self._latest_tilt is None else (self._latest_tilt,)
+        steps = np.diff(np.concatenate((previous, ts)))
+        steps = steps[steps > 0.0]
+        if steps.size:
+            least, known = float(steps.min()), self._tilt_spacing
+            self._tilt_spacing = least if known == 0.0 else min(known, least)
         latest = float(ts[-1])
         self._latest_tilt = latest if self._latest_tilt is None else max(self._latest_tilt, latest)
         self._take(ts, (rl, pt), self._pending_tilt, _Segment.offer_tilt)
@@ -594,6 +608,17 @@ class DwellSegmenter:
         samples the disturbance test still holds count unless a verdict cut them."""
         segment = self._open_segment()
         return segment.counted_duration() if segment is not None else 0.0
+
+    @property
+    def open_dwell_uncovered(self) -> float:
+        """Seconds of gyro samples received past the latest joint state while a segment is open
+        and counting (0 else): the open dwell holds them too once a joint state covers them, if
+        the table has not moved. The orchestrator, which alone moves it, decides a dwell's end
+        on them; the joint states (polled at a few tens of Hz) lag the 1 kHz stream."""
+        segment = self._open_segment()
+        if segment is None or segment.settled_at is None or self._latest_joint is None:
+            return 0.0
+        return max(0.0, self._latest_rate - max(self._latest_joint, segment.settled_at))
 
     def snapshot_open_dwell(self) -> Dwell | None:
         """The open segment's dwell as it stands (None when too short); it stays open."""
@@ -715,8 +740,13 @@ class DwellSegmenter:
     def _finalize_ready(self, force: bool = False) -> None:
         while self._segments and self._segments[0].closed:
             segment = self._segments[0]
+            tilt_next = (
+                None
+                if self._latest_tilt is None
+                else self._latest_tilt + TILT_NEXT_SHARE * self._tilt_spacing
+            )
             streams_past = self._latest_rate > segment.t_end and (
-                self._latest_tilt is None or self._latest_tilt > segment.t_end
+                tilt_next is None or tilt_next > segment.t_end
             )
             if not (force or streams_past):
                 return

@@ -416,6 +416,9 @@ class FixSequence:
                 angle = run.segmenter.open_angle
                 start = run.segmenter.open_dwell_start
                 measured = run.segmenter.open_dwell_duration
+                # a dwell left for a move ends on the gyro samples received, not on the ones a
+                # joint state covered yet: the table stands still until we move it
+                ahead = run.segmenter.open_dwell_uncovered if anticipate else 0.0
                 at_target = angle is not None and abs(angle - reached) <= 10 * tolerance
                 if at_target and start is not None and run.measuring_from is None:
                     run.measuring_from = start
@@ -429,15 +432,17 @@ class FixSequence:
                 phase = Phase.DISTURBED if disturbed else Phase.MEASURING
                 report(phase, min(measured, position.dwell))
                 reason = until() if until is not None else ""
-            if reason or (run.measuring_from is not None and measured >= position.dwell - lead):
+            reached_plan = measured + ahead >= position.dwell - lead
+            if reason or (run.measuring_from is not None and reached_plan):
                 break
             # the samples that complete the dwell are due in (dwell - lead - measured) s: look
             # then, not up to a tick later (each tick late is a tick of idle measuring)
-            due = position.dwell - lead - measured if run.measuring_from is not None else None
-            await self.streams.tick(None if due is None else max(due, LOOK_STEP))
+            due = position.dwell - lead - measured - ahead
+            counting = run.measuring_from is not None
+            await self.streams.tick(max(due, LOOK_STEP) if counting else None)
         if not last and not reason:
             with run.lock:  # which dwell closes when the table moves, and how long it was here
-                run.move_latency_pending = (len(run.segmenter.dwells), measured)
+                run.move_latency_pending = (len(run.segmenter.dwells), measured + ahead)
         if last:
             # The last dwell ends here: nothing stamped later is recorded, so the bag's last
             # stationary segment ends where the live one does (nfs_ros/core/segmenter.py).

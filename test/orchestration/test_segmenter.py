@@ -159,6 +159,36 @@ def test_open_dwell_duration_grows_then_resets_on_move() -> None:
     assert segmenter.open_dwell_duration == 0.0
 
 
+def test_uncovered_gyro_samples_show_how_far_the_open_dwell_has_come() -> None:
+    segmenter = DwellSegmenter(settle_time=SETTLE)
+    for k in range(41):  # joint states to 2.0 s, gyro samples to 2.29 s
+        segmenter.feed_joint(k * 0.05, 0.0)
+    segmenter.feed_rates(np.arange(0, 230) * 0.01, np.zeros(230))
+    assert segmenter.open_dwell_duration == pytest.approx(2.0 - SETTLE, abs=0.02)
+    assert segmenter.open_dwell_uncovered == pytest.approx(0.29, abs=1e-9)
+    segmenter.feed_joint(2.3, 0.0)  # now covered: counted, none left over
+    assert segmenter.open_dwell_duration == pytest.approx(2.3 - SETTLE, abs=0.02)
+    assert segmenter.open_dwell_uncovered == 0.0
+    segmenter.feed_joint(2.35, 0.3)  # a move: no open dwell
+    assert segmenter.open_dwell_uncovered == 0.0
+
+
+def test_a_dwell_is_final_once_the_evenly_spaced_tilt_stream_has_no_report_left_in_it() -> None:
+    """5 Hz reports at 0.0, 0.2, ...: a dwell ending at 4.05 s has its last one at 4.0, the next
+    is due at 4.2: final at once, not on the 4.2 report; one ending at 4.15 waits for it."""
+    for end, final_early in ((4.05, True), (4.15, False)):
+        segmenter = DwellSegmenter(settle_time=SETTLE)
+        for k in range(round(end / 0.05) + 1):
+            segmenter.feed_joint(k * 0.05, 0.0)
+        segmenter.feed_tilts(np.arange(0, 21) * 0.2, np.zeros(21), np.full(21, 0.002))
+        segmenter.feed_rates(np.arange(0, 430) * 0.01, np.zeros(430))
+        segmenter.close(wait_for_streams=True)
+        assert len(segmenter.dwells) == (1 if final_early else 0), end
+        segmenter.feed_tilt(4.2, 0.0, 0.5)  # past the end either way: never counted
+        (dwell,) = segmenter.dwells
+        assert dwell.pitch == pytest.approx(0.002)
+
+
 def test_tilt_is_averaged_over_the_same_window() -> None:
     segmenter = DwellSegmenter(settle_time=SETTLE)
     for k in range(101):

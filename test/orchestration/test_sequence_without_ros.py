@@ -108,10 +108,14 @@ class Rig:
         if run is None:
             return
         with run.lock:
-            run.on_joint(self.t - span, self.theta)
+            for stamp in self.joint_stamps(self.t - span, self.t):
+                run.on_joint(stamp, self.theta)
             run.on_rates(t, rate, np.full(n, self.sigma**2))
             run.on_tilt(self.t, self.tilt_step[1] if self.t >= self.tilt_step[0] else 0.0, 0.0)
-            run.on_joint(self.t, self.theta)
+
+    def joint_stamps(self, start: float, end: float) -> list[float]:
+        """The turntable's joint states over a span of samples: both its ends."""
+        return [start, end]
 
 
 def test_a_four_position_fix_runs_without_ros() -> None:
@@ -195,6 +199,45 @@ def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan()
     for d in runs[0][1:] + runs[1]:
         # the plan held, without the idle 0.3 s, and looked at when due rather than a tick late
         assert 3.0 <= d <= 3.0 + LOOK_STEP + 1.0 / GYRO_HZ, d
+
+
+class SlowJointRig(Rig):
+    """Joint states only every ``joint_period`` s (a turntable polled slowly while idle), and
+    one when a move is commanded (the driver polls right before ``move abs``)."""
+
+    joint_period = 0.25
+
+    async def rotate_to(self, angle: float, timeout: float, abort: object = None) -> float:
+        if self.run is not None:
+            with self.run.lock:
+                self.run.on_joint(self.t, self.theta)
+        return await super().rotate_to(angle, timeout, abort)
+
+    def joint_stamps(self, start: float, end: float) -> list[float]:
+        first, last = math.ceil(start / self.joint_period), math.floor(end / self.joint_period)
+        return [k * self.joint_period for k in range(first, last + 1)]
+
+
+def test_a_dwell_left_for_a_move_ends_on_the_gyro_samples_not_the_slower_joint_states() -> None:
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": "four_position", "dwell_time": 3.0, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = SlowJointRig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+    rig.run = run
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
+    )
+    assert outcome.success, outcome.message
+    durations = [d.duration for d in run.segmenter.dwells]
+    assert len(durations) == 4
+    # the dwells before a move: each its plan and at most a look later, though the joint
+    # states that cover its samples come a quarter of a second apart (the last dwell ends on
+    # one: nothing is recorded past it)
+    for d in durations[:3]:
+        assert 3.0 <= d <= 3.0 + LOOK_STEP + 1.0 / GYRO_HZ, durations
+    assert 3.0 <= durations[3] <= 3.0 + rig.joint_period + 1.0 / GYRO_HZ, durations
 
 
 class SlowFirstMoveRig(Rig):
