@@ -303,6 +303,13 @@ def describe_stop(reason: str, demand: Demand, sigma: float, elapsed: float) -> 
     target = math.degrees(demand.target)
     got = math.degrees(sigma)
     if reason == STOP_TARGET:
+        if got > target * (1.0 + 1e-9):
+            # the look that stopped it saw fewer samples than the fix: the few that came in
+            # between can tip the noise level over its significance test (estimators.noise_level)
+            return (
+                f"target {target:.3f} deg predicted at the stop after {elapsed:.0f} s, but the "
+                f"fix's sigma is {got:.3f} deg: its last samples raised the noise estimate"
+            )
         return f"target {target:.3f} deg reached in {elapsed:.0f} s"
     if reason == STOP_FLOOR:
         return (

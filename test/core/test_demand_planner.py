@@ -91,3 +91,14 @@ def test_a_noisy_coarse_stage_does_not_stretch_the_first_fine_pair() -> None:
     quiet, noisy = first_leg(1.0), first_leg(5.0)
     assert quiet > 10.0 * demand.LEG_MIN
     assert noisy < 1.2 * quiet
+
+
+def test_the_answer_never_says_the_target_was_reached_when_the_fix_misses_it() -> None:
+    """The stop is decided on the samples seen at the look; the fix solves all of them, and the
+    few in between can raise its noise estimate: the answer then says so."""
+    ask = Demand(math.radians(2.0), 300.0)
+    reached = demand.describe_stop(demand.STOP_TARGET, ask, math.radians(1.99), 8.0)
+    assert reached == "target 2.000 deg reached in 8 s"
+    missed = demand.describe_stop(demand.STOP_TARGET, ask, math.radians(2.415), 8.0)
+    assert "reached" not in missed
+    assert "predicted at the stop" in missed and "2.415 deg" in missed
