@@ -22,6 +22,9 @@
     settle_time: 2.0
     # samples count once the gyro shows the platform settled (a test on the data)
     settle_from_data: true
+    # a dwell settled by the data estimates its noise from the samples after the settle test's
+    # 0.4 s window (its mean: from all; false: the noise from all, as before)
+    noise_after_settle_window: true
     # two-position schemes: add a short 90 deg position
     resolve_quadrant: true
     # stationary segments with a shorter dwell are ignored, s (range 0 to 600)

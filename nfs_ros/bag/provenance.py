@@ -21,7 +21,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from nfs_ros.core.config import PARAM_SPECS, OrchestratorConfig
+from nfs_ros.core.config import BEFORE_PARAMETER, PARAM_SPECS, OrchestratorConfig
 from nfs_ros.core.schemes import PlannedPosition
 from nfs_ros.errors import BagError
 
@@ -119,12 +119,14 @@ class Provenance:
         return value if isinstance(value, str) and value else None
 
     def config(self, overrides: Mapping[str, Any] | None = None) -> OrchestratorConfig:
-        """The recorded parameters with ``overrides`` (dotted names) on top; defaults for the rest.
+        """The recorded parameters with ``overrides`` (dotted names) on top; defaults for the rest,
+        except a parameter added since (BEFORE_PARAMETER): the value that replays the bag as
+        recorded.
 
         Raises:
             nfs_ros.errors.ConfigError: a recorded or overriding value this version refuses.
         """
-        merged = {**(self.params or {}), **(overrides or {})}
+        merged = {**BEFORE_PARAMETER, **(self.params or {}), **(overrides or {})}
         return OrchestratorConfig.from_mapping(merged)
 
 

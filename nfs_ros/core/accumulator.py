@@ -13,6 +13,11 @@ rate random walk) makes batch means scatter more than white noise would, which t
 then includes. No bias-instability floor is added here: the estimator models the drifting bias
 once, as the covariance of the dwell means (core.model.bias_mean_covariance). Memory is
 O(batch_count + log n).
+
+A dwell can take its batch means from its later samples only (``noise_after``): every sample
+counts in the mean, the variance of the mean is the later part's noise density over the whole
+dwell's duration. The segmenter uses it to keep the stage's leftover ringing, which decays from
+the dwell's start, out of the noise estimate (core/segmenter.py, SettleTest).
 """
 
 from __future__ import annotations
@@ -187,7 +192,11 @@ class DwellAccumulator:
             raise EstimationError(f"dwell angle must be finite, got {angle!r}")
         self.angle = float(angle)
         self.role = role
+        self._batch_count = batch_count
         self._rate = TreeSums(1, 2 * batch_count)
+        # batch means of the samples stamped from ``noise_from`` on (None: of every sample)
+        self._noise: TreeSums | None = None
+        self.noise_from = -math.inf
         self._roll = TreeSums()
         self._pitch = TreeSums()
         self._t_first = math.nan
@@ -198,6 +207,14 @@ class DwellAccumulator:
         self._part_first = math.nan
         self._part_n0 = 0  # samples before the current part
         self.cut_samples = 0  # samples cut out (core.guards), for the dwell's cut_time
+
+    def noise_after(self, t: float) -> None:
+        """Take the variance of the mean from the samples stamped at ``t`` or later (before any
+        sample is added): with fewer than ``batch_count`` of them, from every sample."""
+        if self._rate.n:
+            raise EstimationError("noise_after: samples were already added")
+        self.noise_from = float(t)
+        self._noise = TreeSums(1, 2 * self._batch_count)
 
     def add(self, t: float, rate: float) -> None:
         """Add one gyro sample (time in s, rate in rad/s); NaN/inf are refused."""
@@ -223,6 +240,8 @@ class DwellAccumulator:
             self._part_first, self._part_n0 = float(ts[0]), self._rate.n
         self._t_last = float(ts[-1])
         self._rate.add(rs)
+        if self._noise is not None:
+            self._noise.add(rs[int(np.searchsorted(ts, self.noise_from, side="left")) :])
 
     def add_tilt(self, roll: float, pitch: float) -> None:
         """Add one inclinometer sample (rad)."""
@@ -361,7 +380,8 @@ class DwellAccumulator:
             arw_floor: configured ARW N (rad/√s): the variance of the mean is at least N²/T.
 
         Returns:
-            The Dwell; ``mean_rate_variance`` = max(batch-means estimate, N²/T).
+            The Dwell; ``mean_rate_variance`` = max(batch-means estimate, N²/T), the batch
+            means those of the samples from ``noise_from`` on when there are enough of them.
 
         Raises:
             EstimationError: fewer than 2 samples.
@@ -375,8 +395,11 @@ class DwellAccumulator:
         if not duration > 0.0:
             raise EstimationError("dwell samples do not advance in time")
         mean, m2 = self._rate.mean_m2()
-        batch_len = self._rate.batch_len
-        batches = np.array([s1 for s1, _ in self._rate.batches]) / batch_len
+        sums = self._rate
+        if self._noise is not None and self._noise.n >= self._batch_count:
+            sums = self._noise  # its density, var(batch means)·batch_len·dt, over the whole T
+        batch_len = sums.batch_len
+        batches = np.array([s1 for s1, _ in sums.batches]) / batch_len
         if batches.size >= 2:
             var_mean = float(np.var(batches, ddof=1)) * batch_len / n
         else:

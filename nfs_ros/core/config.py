@@ -127,6 +127,12 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         True,
         "samples count once the gyro shows the platform settled (a test on the data)",
     ),
+    ParamSpec(
+        "noise_after_settle_window",
+        True,
+        "a dwell settled by the data estimates its noise from the samples after the settle "
+        "test's 0.4 s window (its mean: from all; false: the noise from all, as before)",
+    ),
     ParamSpec("resolve_quadrant", True, "two-position schemes: add a short 90 deg position"),
     ParamSpec("multi_position.count", 6, "positions of multi_position", 3, 72),
     ParamSpec(
@@ -273,6 +279,7 @@ class OrchestratorConfig:
     dwell_time: float
     settle_time: float
     settle_from_data: bool
+    noise_after_settle_window: bool
     resolve_quadrant: bool
     multi_position_count: int
     min_dwell: float
@@ -353,6 +360,10 @@ def _field_name(param: str) -> str:
         return "expected_rate_hz"
     return param.replace(".", "_")
 
+
+#: Parameters added after bags were recorded, with the value that replays such a bag as it was
+#: recorded (what the code did before the parameter existed): a bag that lacks one gets it.
+BEFORE_PARAMETER: dict[str, float | int | bool | str] = {"noise_after_settle_window": False}
 
 # Keys the drivers' or the simulator's parameters may share in a `/**` file.
 IGNORED_KEYS = frozenset({"use_sim_time", "autostart"})  # node-level, not the fix's

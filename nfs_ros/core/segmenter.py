@@ -47,6 +47,11 @@ SETTLE_BLOCKS = 8
 SETTLE_F_LIMIT = 2.0
 #: Fewer samples per block than this: no test (the upper bound settle_time decides).
 SETTLE_MIN_BLOCK_SAMPLES = 4
+#: The window the test passed on (0.4 s): its samples count in the dwell's mean, but with
+#: ``noise_after_settle_window`` not in its noise estimate. What ringing the test leaves decays
+#: from there: at the simulated stage's stop it raised a 1 s dwell's batch-means noise density
+#: 1.4x at 1 kHz and 2.3x at 100 Hz; from the window's end on, 1.03x at both.
+SETTLE_WINDOW_S = SETTLE_BLOCKS * SETTLE_BLOCK_S
 #: The tilt stream has passed a segment's end once its latest stamp is within this share of
 #: its least spacing of the end: the inclinometer's stamps are evenly spaced (a clock of its
 #: output rate, nfs_ros/protocols/sample_clock.py), so none can come between (at 5 Hz the
@@ -171,8 +176,9 @@ class _Segment:
     """
 
     __slots__ = (
-        "_accumulator", "_bound", "_cut", "_held", "_held_tilt", "_raw", "_rule", "_settle",
-        "_started", "_tilt_clock", "angle", "closed", "offered", "settled_at", "t_end", "t_start",
+        "_accumulator", "_bound", "_cut", "_held", "_held_tilt", "_noise_after_window", "_raw",
+        "_rule", "_settle", "_started", "_tilt_clock", "angle", "closed", "offered",
+        "settled_at", "t_end", "t_start",
     )  # fmt: skip
 
     def __init__(
@@ -183,6 +189,7 @@ class _Segment:
         from_data: bool,
         rule: DisturbanceRule | None = None,
         tilt_clock: Callable[[], float | None] = lambda: None,
+        noise_after_window: bool = False,
     ) -> None:
         self.t_start = t
         self.t_end = t  # stamp of the latest joint state in the segment
@@ -203,6 +210,7 @@ class _Segment:
         self._rule = rule
         self._tilt_clock = tilt_clock
         self._cut: DisturbanceCut | None = None
+        self._noise_after_window = noise_after_window
 
     @property
     def accumulator(self) -> DwellAccumulator:
@@ -320,6 +328,8 @@ class _Segment:
     def _decide(self, at: float) -> None:
         """The platform settled at ``at``: count what was held from there on."""
         self.settled_at = at
+        if self._noise_after_window and at < self._bound:  # the test passed: ringing may be left
+            self.accumulator.noise_after(at + SETTLE_WINDOW_S)
         held, self._held = self._held, []
         held_tilt, self._held_tilt = self._held_tilt, []
         if held:
@@ -392,6 +402,7 @@ class DwellSegmenter:
         stamp_gap: float = math.inf,
         settle_from_data: bool = False,
         disturbance: DisturbanceRule | None = None,
+        noise_after_settle_window: bool = False,
     ) -> None:
         """Start with no data.
 
@@ -410,12 +421,17 @@ class DwellSegmenter:
                 settled (never later than settle_time).
             disturbance: cut disturbed spans out of every dwell by this rule
                 (nfs_ros/core/guards.py); None: no test.
+            noise_after_settle_window: a dwell whose start the test found takes its noise
+                estimate from the samples after the test's window (SETTLE_WINDOW_S), which the
+                ringing the test leaves cannot reach (false: from all its samples, as bags
+                recorded before the orchestrator parameter of the name).
         """
         for name, value in (("settle_time", settle_time), ("tolerance", tolerance)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
         self.settle_time = float(settle_time)
         self.settle_from_data = bool(settle_from_data)
+        self.noise_after_settle_window = bool(noise_after_settle_window)
         self.tolerance = float(tolerance)
         self.min_dwell = float(min_dwell)
         self.max_pending = int(max_pending)
@@ -445,6 +461,7 @@ class DwellSegmenter:
             arw_floor=errors.arw,
             stamp_gap=config.stream_timeout,
             settle_from_data=config.settle_from_data,
+            noise_after_settle_window=config.noise_after_settle_window,
             disturbance=DisturbanceRule(
                 chunk_time=config.disturbance_chunk_time,
                 threshold_sigma=config.disturbance_threshold_sigma,
@@ -516,7 +533,7 @@ class DwellSegmenter:
     def _new_segment(self, t: float, angle: float) -> _Segment:
         return _Segment(
             t, angle, self.settle_time, self.settle_from_data, self.disturbance,
-            lambda: self._tilt_routed,
+            lambda: self._tilt_routed, self.noise_after_settle_window,
         )  # fmt: skip
 
     def feed_rate(self, t: float, rate: float) -> None:

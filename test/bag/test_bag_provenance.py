@@ -16,6 +16,7 @@ from nfs_ros.bag.provenance import (
     PLAN_KEY,
     RECORDING_KEY,
     REQUEST_KEY,
+    parse,
 )
 from nfs_ros.bag.reader import read_bag
 from nfs_ros.bag.replay import replay
@@ -102,3 +103,19 @@ def test_params_and_latitude_override_and_say_so(
 def test_recorded_values_this_version_refuses_are_one_clear_error(bag: Path) -> None:
     with pytest.raises(ConfigError, match=r"settle_time=-1\.0 outside"):
         replay(bag, overrides={"settle_time": -1.0})
+
+
+def test_a_bag_recorded_before_a_parameter_replays_as_it_was_recorded() -> None:
+    """noise_after_settle_window came later: a bag without it keeps the old noise estimate,
+    one that records it (this version's) keeps its own value; an override still wins."""
+    old = {"settle_time": 2.0}
+    new = OrchestratorConfig.from_mapping({}).to_mapping()
+    assert new["noise_after_settle_window"] is True  # the default live
+    for custom, expected in (
+        ({}, False),
+        ({PARAMS_KEY: json.dumps(old)}, False),
+        ({PARAMS_KEY: json.dumps(new)}, True),
+    ):
+        assert parse(custom).config().noise_after_settle_window is expected
+    overridden = parse({PARAMS_KEY: json.dumps(old)}).config({"noise_after_settle_window": True})
+    assert overridden.noise_after_settle_window is True

@@ -96,7 +96,7 @@ RULE = DisturbanceRule(
 
 
 @pytest.mark.parametrize(
-    ("settle_from_data", "bumped"), [(False, False), (True, False), (False, True)]
+    ("settle_from_data", "bumped"), [(False, False), (True, False), (False, True), (True, True)]
 )
 def test_chunks_of_any_size_give_the_same_bits(settle_from_data: bool, bumped: bool) -> None:
     """The orchestrator's batches (any size, before or after their joint states) and a whole
@@ -109,13 +109,14 @@ def test_chunks_of_any_size_give_the_same_bits(settle_from_data: bool, bumped: b
     if bumped:
         rate = rate + np.where((t_rate > 3.0) & (t_rate < 3.2), 1e-4, 0.0)
         roll = roll + np.where((tilt_t > 9.0) & (tilt_t < 9.5), 1e-3, 0.0)
-    whole = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data, disturbance=rule)
+    kw = {"settle_from_data": settle_from_data, "noise_after_settle_window": settle_from_data}
+    whole = DwellSegmenter(settle_time=SETTLE, disturbance=rule, **kw)
     whole.feed_joints(t_joint, angle)
     whole.feed_tilts(tilt_t, roll, -roll)
     whole.feed_rates(t_rate, rate)
     whole.close()
     rng = np.random.default_rng(5)
-    live = DwellSegmenter(settle_time=SETTLE, settle_from_data=settle_from_data, disturbance=rule)
+    live = DwellSegmenter(settle_time=SETTLE, disturbance=rule, **kw)
     i = j = k = 0
     while i < t_joint.size:  # joint states one by one; samples in random batches around them
         live.feed_joint(float(t_joint[i]), float(angle[i]))
@@ -138,7 +139,9 @@ def test_chunks_of_any_size_give_the_same_bits(settle_from_data: bool, bumped: b
         assert first.cut_time == pytest.approx(1.5, abs=0.02)
         assert second.cut_time == pytest.approx(1.5, abs=0.02)
         assert first.mean_rate == pytest.approx(1e-5, abs=3e-7)  # the bump is not in it
-        assert first.duration == pytest.approx(5.5 - 1.5, abs=0.02)
+        # the fixed settle of 0.5 s; from the data this synthetic quiet rate counts at once
+        counted = 5.5 if not settle_from_data else 6.0
+        assert first.duration == pytest.approx(counted - 1.5, abs=0.02)
         # the error model's span: the counted length, centred on the samples' mean stamp
         kept = (t_rate >= first.t_start) & (t_rate <= first.t_end)
         kept &= (t_rate < 2.5) | (t_rate >= 4.0)

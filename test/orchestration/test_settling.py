@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -72,3 +73,34 @@ def test_the_fixed_rule_is_kept_without_the_test() -> None:
     segmenter.feed_rates(t, np.zeros(t.size))
     segmenter.close()
     assert segmenter.dwells[0].t_start == pytest.approx(0.5, abs=2e-3)
+
+
+def _short_dwells(noise_after_window: bool, rate_hz: float) -> float:
+    """Sixteen 1 s dwells after 90° moves on the simulated stage (white noise only): their
+    noise density pooled, over the configured ARW²."""
+    params = SimParams(turntable__ringing_amplitude_deg=0.0003)
+    gyro = replace(params.gyro_config(rate_hz), bias_instability=0.0, rate_random_walk=0.0)
+    run = FixRun(SimWorld(params).rig, gyro, 3, turntable=params.turntable_config(), record=True)
+    run.visit([math.radians(90.0 * (k % 4)) for k in range(1, 17)], [1.3] * 16, settle=0.0)
+    assert run.recording is not None
+    a = run.recording.arrays()
+    segmenter = DwellSegmenter(
+        settle_time=BOUND, settle_from_data=True, min_dwell=0.5,
+        noise_after_settle_window=noise_after_window,
+    )  # fmt: skip
+    segmenter.feed_joints(a["joint_t"], a["angle"])
+    segmenter.feed_rates(a["gyro_t"], a["rate"])
+    segmenter.close()
+    dwells = segmenter.dwells  # every one after a move (the rig starts at 0°, no samples)
+    assert len(dwells) >= 12
+    density = sum(d.mean_rate_variance * d.duration**2 for d in dwells)
+    return density / sum(d.duration for d in dwells) / gyro.arw**2
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 100.0])
+def test_a_short_dwell_after_a_move_estimates_its_noise_past_the_ringing(rate_hz: float) -> None:
+    # the ringing the test leaves raised the pooled density of such dwells 1.15-1.45x at 1 kHz
+    # and 2.0-2.6x at 100 Hz (seeds 0-7; seed 3: 1.22x, 2.34x); past the test's window it is
+    # white noise's (0.89-1.18x, 0.94-1.03x; seed 3: 1.00x, 0.96x)
+    assert _short_dwells(noise_after_window=False, rate_hz=rate_hz) > 1.15
+    assert _short_dwells(noise_after_window=True, rate_hz=rate_hz) < 1.1
