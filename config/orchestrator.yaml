@@ -22,6 +22,9 @@
     settle_time: 2.0
     # samples count once the gyro shows the platform settled (a test on the data)
     settle_from_data: true
+    # settle test: its 0.4 s windows are cut in blocks this long, s (0.05: the test of bags
+    # recorded before this parameter) (range 0.02 to 0.1)
+    settle_block_time: 0.025
     # a dwell settled by the data estimates its noise from the samples after the settle test's
     # 0.4 s window (its mean: from all; false: the noise from all, as before)
     noise_after_settle_window: true

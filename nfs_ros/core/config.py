@@ -128,6 +128,14 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         "samples count once the gyro shows the platform settled (a test on the data)",
     ),
     ParamSpec(
+        "settle_block_time",
+        0.025,
+        "settle test: its 0.4 s windows are cut in blocks this long, s (0.05: the test of bags "
+        "recorded before this parameter)",
+        0.02,
+        0.1,
+    ),
+    ParamSpec(
         "noise_after_settle_window",
         True,
         "a dwell settled by the data estimates its noise from the samples after the settle "
@@ -279,6 +287,7 @@ class OrchestratorConfig:
     dwell_time: float
     settle_time: float
     settle_from_data: bool
+    settle_block_time: float
     noise_after_settle_window: bool
     resolve_quadrant: bool
     multi_position_count: int
@@ -363,7 +372,10 @@ def _field_name(param: str) -> str:
 
 #: Parameters added after bags were recorded, with the value that replays such a bag as it was
 #: recorded (what the code did before the parameter existed): a bag that lacks one gets it.
-BEFORE_PARAMETER: dict[str, float | int | bool | str] = {"noise_after_settle_window": False}
+BEFORE_PARAMETER: dict[str, float | int | bool | str] = {
+    "settle_block_time": 0.05,
+    "noise_after_settle_window": False,
+}
 
 # Keys the drivers' or the simulator's parameters may share in a `/**` file.
 IGNORED_KEYS = frozenset({"use_sim_time", "autostart"})  # node-level, not the fix's

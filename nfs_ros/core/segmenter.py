@@ -37,21 +37,23 @@ class SegmentationError(EstimationError):
     """The streams cannot be segmented (samples pile up with no joint state covering them)."""
 
 
-#: Settle test: blocks of this many seconds of gyro samples ...
-SETTLE_BLOCK_S = 0.05
-#: ... this many consecutive blocks tested together (0.4 s) ...
-SETTLE_BLOCKS = 8
-#: ... passing when the variance of their means is below this many times what white noise of the
-#: blocks' own scatter gives: F(7, ~400) at 0.95, so a stationary window passes 19 times in 20 (a
-#: miss costs one block, 50 ms) and a ringing must be well inside the noise to pass.
+#: Settle test: windows of this many seconds of gyro samples, cut in blocks ...
+SETTLE_WINDOW_S = 0.4
+#: ... of this many seconds (the orchestrator's ``settle_block_time``; 0.05 before it existed,
+#: 8 blocks a window: F(7, ~400) at 0.95, a stationary window passed 19 times in 20) ...
+SETTLE_BLOCK_S = 0.025
+#: ... passing when the variance of the window's block means is below this many times what white
+#: noise of the blocks' own scatter gives: with 16 blocks of 25 ms, F(15, ~400) at 0.99, so a
+#: stationary window passes 99 times in 100 (a miss costs one block) and a ringing must be well
+#: inside the noise to pass.
 SETTLE_F_LIMIT = 2.0
-#: Fewer samples per block than this: no test (the upper bound settle_time decides).
-SETTLE_MIN_BLOCK_SAMPLES = 4
-#: The window the test passed on (0.4 s): its samples count in the dwell's mean, but with
+#: A gyro slower than this has blocks too thin to test (4 samples in 50 ms, 2 in 25 ms): no test
+#: (the upper bound settle_time decides).
+SETTLE_MIN_RATE_HZ = 80.0
+#: The window the test passed on: its samples count in the dwell's mean, but with
 #: ``noise_after_settle_window`` not in its noise estimate. What ringing the test leaves decays
 #: from there: at the simulated stage's stop it raised a 1 s dwell's batch-means noise density
 #: 1.4x at 1 kHz and 2.3x at 100 Hz; from the window's end on, 1.03x at both.
-SETTLE_WINDOW_S = SETTLE_BLOCKS * SETTLE_BLOCK_S
 #: The tilt stream has passed a segment's end once its latest stamp is within this share of
 #: its least spacing of the end: the inclinometer's stamps are evenly spaced (a clock of its
 #: output rate, nfs_ros/protocols/sample_clock.py), so none can come between (at 5 Hz the
@@ -65,10 +67,17 @@ class SettleTest:
     After a move the stage rings: the rate about the sensitive axis oscillates and decays. White
     noise alone makes the means of consecutive short blocks scatter by the within-block scatter
     over √n; a ringing (or any motion slower than a block) makes them scatter more. The test
-    passes at the end of the first window of SETTLE_BLOCKS blocks whose block-mean variance is
-    below SETTLE_F_LIMIT times the white-noise value, and the dwell counts from that window's
-    start (its samples were tested stationary). A platform that never passes is taken as settled
-    at the upper bound t_s + settle_time, as before.
+    passes at the end of the first window of SETTLE_WINDOW_S (blocks of ``block_time``) whose
+    block-mean variance is below SETTLE_F_LIMIT times the white-noise value, and the dwell counts
+    from that window's start (its samples were tested stationary). A platform that never passes
+    is taken as settled at the upper bound t_s + settle_time, as before.
+
+    Blocks of 25 ms against 50 ms (16 a window, not 8): the count start moves in steps half as
+    long and the window has twice the degrees of freedom, while the 8 Hz ringing of the
+    simulated stage loses less in a block mean (sinc 0.94 against 0.76). On that stage at 1 kHz
+    (400 stops) the test passes 0.30 s after the stop on average, against 0.34 s, with no more
+    ringing left in the counted samples (0.090 against 0.092 of a 7.5 s dwell's white-noise σ,
+    rms).
 
     A window is tested when a sample of the block after it arrives (so a gap in the gyro stream
     breaks the windows across it). Vectorised over the blocks and windows of each offer; a block
@@ -76,12 +85,16 @@ class SettleTest:
     does not depend on how the samples were chunked.
     """
 
-    def __init__(self, t_start: float, bound: float) -> None:
-        """A test for a segment that started at ``t_start``, settled at ``bound`` at the latest."""
+    def __init__(self, t_start: float, bound: float, block_time: float = SETTLE_BLOCK_S) -> None:
+        """A test for a segment that started at ``t_start``, settled at ``bound`` at the latest,
+        on blocks of ``block_time`` s."""
         self.t_start = t_start
         self.bound = bound
+        self.block_time = float(block_time)
+        self.blocks = max(2, round(SETTLE_WINDOW_S / block_time))  # a window
+        self.min_samples = max(2, math.ceil(SETTLE_MIN_RATE_HZ * block_time - 1e-9))
         self.settled_at: float | None = None if bound > t_start else bound
-        # the latest complete blocks (index, samples, Σr, Σr²), SETTLE_BLOCKS - 1 at most
+        # the latest complete blocks (index, samples, Σr, Σr²), a window's but one at most
         self._index = np.empty(0, dtype=np.int64)
         self._n = np.empty(0, dtype=np.int64)
         self._s1 = np.empty(0)
@@ -100,7 +113,7 @@ class SettleTest:
             self.settled_at = self.bound
 
     def _add_blocks(self, t: np.ndarray, rate: np.ndarray) -> None:
-        index = np.floor((t - self.t_start) / SETTLE_BLOCK_S).astype(np.int64)
+        index = np.floor((t - self.t_start) / self.block_time).astype(np.int64)
         if self._open_rates.size:
             index = np.concatenate((np.full(self._open_rates.size, self._open_block), index))
             rate = np.concatenate((self._open_rates, rate))
@@ -117,14 +130,14 @@ class SettleTest:
         s2 = np.concatenate((self._s2, np.add.reduceat(done * done, starts[:-1])))
         first = self._first_passing(index_all, n, s1, s2, blocks[1:], kept)
         if first is not None:
-            self.settled_at = self.t_start + first * SETTLE_BLOCK_S
+            self.settled_at = self.t_start + first * self.block_time
             return
-        last = SETTLE_BLOCKS - 1
+        last = self.blocks - 1
         self._index, self._n = index_all[-last:], n[-last:]
         self._s1, self._s2 = s1[-last:], s2[-last:]
 
-    @staticmethod
     def _first_passing(
+        self,
         index: np.ndarray,
         n: np.ndarray,
         s1: np.ndarray,
@@ -134,7 +147,7 @@ class SettleTest:
     ) -> int | None:
         """First block of the first passing window among those ending at a new complete block
         (position ``kept`` on) whose following block (``following``) came next, or None."""
-        w = SETTLE_BLOCKS
+        w = self.blocks
         end = np.arange(max(kept, w - 1), index.size)
         if end.size == 0:
             return None
@@ -162,7 +175,7 @@ class SettleTest:
             samples = samples + n[c]
         spread = scatter / (w - 1) * (samples / w)
         quiet = spread < SETTLE_F_LIMIT * within
-        passed = np.flatnonzero((fewest >= SETTLE_MIN_BLOCK_SAMPLES) & (within > 0.0) & quiet)
+        passed = np.flatnonzero((fewest >= self.min_samples) & (within > 0.0) & quiet)
         if passed.size == 0:
             return None
         return int(index[end[passed[0]]]) - (w - 1)
@@ -176,9 +189,9 @@ class _Segment:
     """
 
     __slots__ = (
-        "_accumulator", "_bound", "_cut", "_held", "_held_tilt", "_noise_after_window", "_raw",
-        "_rule", "_settle", "_started", "_tilt_clock", "angle", "closed", "offered",
-        "settled_at", "t_end", "t_start",
+        "_accumulator", "_block_time", "_bound", "_cut", "_held", "_held_tilt",
+        "_noise_after_window", "_raw", "_rule", "_settle", "_started", "_tilt_clock", "angle",
+        "closed", "offered", "settled_at", "t_end", "t_start",
     )  # fmt: skip
 
     def __init__(
@@ -190,6 +203,7 @@ class _Segment:
         rule: DisturbanceRule | None = None,
         tilt_clock: Callable[[], float | None] = lambda: None,
         noise_after_window: bool = False,
+        block_time: float = SETTLE_BLOCK_S,
     ) -> None:
         self.t_start = t
         self.t_end = t  # stamp of the latest joint state in the segment
@@ -211,6 +225,7 @@ class _Segment:
         self._tilt_clock = tilt_clock
         self._cut: DisturbanceCut | None = None
         self._noise_after_window = noise_after_window
+        self._block_time = block_time
 
     @property
     def accumulator(self) -> DwellAccumulator:
@@ -292,7 +307,7 @@ class _Segment:
     def _process(self, t: np.ndarray, rate: np.ndarray) -> None:
         if self.settled_at is None:
             if self._settle is None:
-                self._settle = SettleTest(self.t_start, self._bound)
+                self._settle = SettleTest(self.t_start, self._bound, self._block_time)
             self._settle.offer(t, rate)
             if self._settle.settled_at is None:
                 self._held.append((t, rate))
@@ -403,6 +418,7 @@ class DwellSegmenter:
         settle_from_data: bool = False,
         disturbance: DisturbanceRule | None = None,
         noise_after_settle_window: bool = False,
+        settle_block_time: float = SETTLE_BLOCK_S,
     ) -> None:
         """Start with no data.
 
@@ -425,6 +441,7 @@ class DwellSegmenter:
                 estimate from the samples after the test's window (SETTLE_WINDOW_S), which the
                 ringing the test leaves cannot reach (false: from all its samples, as bags
                 recorded before the orchestrator parameter of the name).
+            settle_block_time: s, the settle test's blocks (:class:`SettleTest`).
         """
         for name, value in (("settle_time", settle_time), ("tolerance", tolerance)):
             if not (math.isfinite(value) and value >= 0.0):
@@ -432,6 +449,9 @@ class DwellSegmenter:
         self.settle_time = float(settle_time)
         self.settle_from_data = bool(settle_from_data)
         self.noise_after_settle_window = bool(noise_after_settle_window)
+        if not (math.isfinite(settle_block_time) and 0.0 < settle_block_time <= SETTLE_WINDOW_S):
+            raise ValueError(f"settle_block_time must be in (0, {SETTLE_WINDOW_S}] s")
+        self.settle_block_time = float(settle_block_time)
         self.tolerance = float(tolerance)
         self.min_dwell = float(min_dwell)
         self.max_pending = int(max_pending)
@@ -462,6 +482,7 @@ class DwellSegmenter:
             stamp_gap=config.stream_timeout,
             settle_from_data=config.settle_from_data,
             noise_after_settle_window=config.noise_after_settle_window,
+            settle_block_time=config.settle_block_time,
             disturbance=DisturbanceRule(
                 chunk_time=config.disturbance_chunk_time,
                 threshold_sigma=config.disturbance_threshold_sigma,
@@ -533,7 +554,7 @@ class DwellSegmenter:
     def _new_segment(self, t: float, angle: float) -> _Segment:
         return _Segment(
             t, angle, self.settle_time, self.settle_from_data, self.disturbance,
-            lambda: self._tilt_routed, self.noise_after_settle_window,
+            lambda: self._tilt_routed, self.noise_after_settle_window, self.settle_block_time,
         )  # fmt: skip
 
     def feed_rate(self, t: float, rate: float) -> None:

@@ -104,3 +104,54 @@ def test_a_short_dwell_after_a_move_estimates_its_noise_past_the_ringing(rate_hz
     # white noise's (0.89-1.18x, 0.94-1.03x; seed 3: 1.00x, 0.96x)
     assert _short_dwells(noise_after_window=False, rate_hz=rate_hz) > 1.15
     assert _short_dwells(noise_after_window=True, rate_hz=rate_hz) < 1.1
+
+
+def _settle_and_residual(block_time: float, seed: int = 2, stops: int = 40) -> tuple[float, float]:
+    """Stops after 90° moves on the simulated stage (white noise only): the mean wait from the
+    arrival to the count start, and the rms ringing angle the counted samples still hold (its
+    integral over them) over the white-noise angle N·√T of a 7.5 s dwell."""
+    streams = []
+    for ringing in (0.0003, 0.0):  # the same noise, with and without the ring
+        params = SimParams(turntable__ringing_amplitude_deg=ringing)
+        gyro = replace(params.gyro_config(1000.0), bias_instability=0.0, rate_random_walk=0.0)
+        table = params.turntable_config()
+        run = FixRun(SimWorld(params).rig, gyro, seed, turntable=table, record=True)
+        angles = [math.radians(90.0 * (k % 4)) for k in range(1, stops + 1)]
+        run.visit(angles, [1.5] * stops, settle=0.0)
+        assert run.recording is not None
+        streams.append(run.recording.arrays())
+    a, quiet = streams
+    ring = a["rate"] - quiet["rate"]
+    t, joint_t = a["gyro_t"], a["joint_t"]
+    rings = np.flatnonzero(ring)
+    arrivals = t[rings[np.concatenate(([0], np.flatnonzero(np.diff(rings) > 1) + 1))]]
+    # live, the first still joint state comes a poll after the arrival (100 Hz while moving)
+    seen = np.ones(joint_t.size, dtype=bool)
+    lags = np.random.default_rng(seed).uniform(0.0, 0.02, arrivals.size)
+    for arrival, lag in zip(arrivals, lags, strict=True):
+        seen &= ~((joint_t >= arrival - 0.01) & (joint_t < arrival + lag))
+    segmenter = DwellSegmenter(
+        settle_time=BOUND, settle_from_data=True, min_dwell=0.5, settle_block_time=block_time
+    )
+    segmenter.feed_joints(joint_t[seen], a["angle"][seen])
+    segmenter.feed_rates(t, a["rate"])
+    segmenter.close()
+    assert len(segmenter.dwells) == stops == arrivals.size
+    waits, left = [], []
+    for dwell, arrival in zip(segmenter.dwells, arrivals, strict=True):
+        counted = (t >= dwell.t_start) & (t <= dwell.t_end)
+        waits.append(dwell.t_start - arrival)
+        left.append(float(ring[counted].sum()) / 1000.0)
+    white = gyro.arw * math.sqrt(7.5)
+    return float(np.mean(waits)), math.sqrt(float(np.mean(np.square(left)))) / white
+
+
+def test_25_ms_blocks_pass_sooner_and_leave_no_more_ringing() -> None:
+    old_wait, old_left = _settle_and_residual(0.05)  # the test of bags recorded before
+    wait, left = _settle_and_residual(0.025)  # the default
+    # seed 2: 0.349 s -> 0.285 s, ringing left 0.092 -> 0.104 of a 7.5 s dwell's sigma (seeds
+    # 0-7: 20-64 ms sooner, ringing left 0.92-1.21x; 400 stops: 0.34 -> 0.30 s, 0.092 -> 0.090).
+    # Waiting 40 ms less with 50 ms blocks would leave e^(0.04/0.2) = 1.22x the ringing.
+    assert wait < old_wait - 0.015
+    assert left < 1.25 * old_left
+    assert left < 0.11  # about 1 % of a 7.5 s dwell's white-noise variance
