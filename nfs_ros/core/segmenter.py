@@ -37,23 +37,23 @@ class SegmentationError(EstimationError):
     """The streams cannot be segmented (samples pile up with no joint state covering them)."""
 
 
-#: Settle test: windows of this many seconds of gyro samples, cut in blocks ...
+#: Settle test: windows of this many seconds of gyro samples, cut in blocks ... (The samples of
+#: the window the test passed on count in the dwell's mean, but with ``noise_after_settle_window``
+#: not in its noise estimate. What ringing the test leaves decays from there: at the simulated
+#: stage's stop it raised a 1 s dwell's batch-means noise density 1.4x at 1 kHz and 2.3x at
+#: 100 Hz; from the window's end on, 1.03x at both.)
 SETTLE_WINDOW_S = 0.4
 #: ... of this many seconds (the orchestrator's ``settle_block_time``; 0.05 before it existed,
 #: 8 blocks a window: F(7, ~400) at 0.95, a stationary window passed 19 times in 20) ...
 SETTLE_BLOCK_S = 0.025
 #: ... passing when the variance of the window's block means is below this many times what white
 #: noise of the blocks' own scatter gives: with 16 blocks of 25 ms, F(15, ~400) at 0.99, so a
-#: stationary window passes 99 times in 100 (a miss costs one block) and a ringing must be well
-#: inside the noise to pass.
+#: stationary window passes 98 times in 100 at 1 kHz (a miss costs one block) and a ringing must
+#: be well inside the noise to pass.
 SETTLE_F_LIMIT = 2.0
 #: A gyro slower than this has blocks too thin to test (4 samples in 50 ms, 2 in 25 ms): no test
 #: (the upper bound settle_time decides).
 SETTLE_MIN_RATE_HZ = 80.0
-#: The window the test passed on: its samples count in the dwell's mean, but with
-#: ``noise_after_settle_window`` not in its noise estimate. What ringing the test leaves decays
-#: from there: at the simulated stage's stop it raised a 1 s dwell's batch-means noise density
-#: 1.4x at 1 kHz and 2.3x at 100 Hz; from the window's end on, 1.03x at both.
 #: The tilt stream has passed a segment's end once its latest stamp is within this share of
 #: its least spacing of the end: the inclinometer's stamps are evenly spaced (a clock of its
 #: output rate, nfs_ros/protocols/sample_clock.py), so none can come between (at 5 Hz the
