@@ -41,6 +41,9 @@ from nfs_ros.orchestration.vehicle import VehicleFix, to_vehicle
 #: s, the shortest wait for a dwell's last samples: the intake hands them over in batches this
 #: far apart (orchestration/intake.py GATHER_PERIOD)
 LOOK_STEP = 0.02
+#: s before a dwell's end at which ``before_end`` plans what follows it (the adaptive fine
+#: stage: a coarse solve, 15-50 ms, more on a loaded host), so the move needs no wait for it
+PLAN_AHEAD = 0.25
 FINALIZE_TIMEOUT = 2.0  # s to wait for the samples of the last dwell still in flight
 WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request waits for streams
 #: s after the orchestrator's start during which a request also waits for a first NavSatFix
@@ -216,18 +219,27 @@ class FixSequence:
         done_time = 0.0
         first_move = time.monotonic()
         index = 0
+        fine: list[PlannedPosition] = []
+
+        def plan_fine() -> None:  # on the last coarse dwell, a moment before it ends
+            fine.extend(self._plan_fine_stage(run, len(positions)))
+
         while index < len(positions):
             position = positions[index]
             last = index == len(positions) - 1 and not fine_pending
+            ahead = plan_fine if fine_pending and index == len(positions) - 1 else None
             await self._dwell_at(
                 run, position, index, len(positions),
                 partial(_plan_progress, done_time, planned_total), feedback, cancelled, last=last,
+                before_end=ahead,
             )  # fmt: skip
             done_time += position.dwell
             index += 1
             if index == len(positions) and fine_pending:
                 fine_pending = False
-                positions = positions + self._plan_fine_stage(run, index)
+                if not fine:  # the dwell ended before its look ahead (a reason to stop)
+                    plan_fine()
+                positions = positions + fine
         self.status.report(
             Phase.SOLVING, progress=1.0, index=index, count=len(positions), scheme=request.scheme
         )
@@ -363,13 +375,16 @@ class FixSequence:
         sigma: Callable[[], float] = lambda: math.nan,
         until: Callable[[], str] | None = None,
         extend: bool = False,
+        before_end: Callable[[], None] | None = None,
     ) -> str:
         """Move to the position (unless there), settle, measure until the open dwell holds
         ``position.dwell`` s, or until ``until`` gives a reason to stop (returned; '' else).
 
         ``progress_of`` maps the seconds measured in the open dwell to the progress 0..1;
         ``sigma`` is the predicted 1σ (deg) the feedback reports; ``extend``: the dwell the
-        table stands at goes on (no rotating, no settling reported)."""
+        table stands at goes on (no rotating, no settling reported); ``before_end`` is called
+        once, PLAN_AHEAD s of samples before the dwell holds its plan (the adaptive fine stage is
+        planned there: solving at the end would keep the table idle as long)."""
         config = run.config
 
         def report(phase: Phase, extra: float = 0.0) -> None:
@@ -439,6 +454,12 @@ class FixSequence:
             # then, not up to a tick later (each tick late is a tick of idle measuring)
             due = position.dwell - lead - measured - ahead
             counting = run.measuring_from is not None
+            if before_end is not None and counting and measured > 0.0:
+                if due <= PLAN_AHEAD:
+                    before_end()
+                    before_end = None
+                else:
+                    due -= PLAN_AHEAD
             await self.streams.tick(max(due, LOOK_STEP) if counting else None)
         if not last and not reason:
             with run.lock:  # which dwell closes when the table moves, and how long it was here

@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 from nfs_ros.core.config import OrchestratorConfig
+from nfs_ros.core.schemes import PlannedPosition
 from nfs_ros.errors import ConfigError
 from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
-from nfs_ros.orchestration.sequence import LOOK_STEP, FixOutcome, FixSequence
+from nfs_ros.orchestration.sequence import LOOK_STEP, PLAN_AHEAD, FixOutcome, FixSequence
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -199,6 +200,37 @@ def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan()
     for d in runs[0][1:] + runs[1]:
         # the plan held, without the idle 0.3 s, and looked at when due rather than a tick late
         assert 3.0 <= d <= 3.0 + LOOK_STEP + 1.0 / GYRO_HZ, d
+
+
+def test_the_adaptive_fine_stage_is_planned_before_the_last_coarse_dwell_ends(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Solving the coarse stage at its end would keep the table idle while it runs."""
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": "adaptive", "dwell_time": 12.0, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
+    rig.run = run
+    planned_at: list[tuple[int, float]] = []  # (dwells done, s of the open one) when planned
+    plan_fine = FixSequence._plan_fine_stage
+
+    def spy(self: FixSequence, run: FixRun, coarse_count: int) -> list[PlannedPosition]:
+        planned_at.append((len(run.segmenter.dwells), run.segmenter.open_dwell_duration))
+        return plan_fine(self, run, coarse_count)
+
+    monkeypatch.setattr(FixSequence, "_plan_fine_stage", spy)
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
+    )
+    assert outcome.success, outcome.message
+    ((done, open_for),) = planned_at
+    coarse = 12.0 / 6
+    assert done == 2  # during the third coarse dwell, PLAN_AHEAD before its end
+    assert coarse - PLAN_AHEAD - TICK <= open_for < coarse, planned_at
+    durations = [d.duration for d in run.segmenter.dwells]
+    assert len(durations) == 5 and coarse <= durations[2] <= coarse + LOOK_STEP + 1.0 / GYRO_HZ
 
 
 class SlowJointRig(Rig):
