@@ -202,7 +202,7 @@ class _Segment:
         from_data: bool,
         rule: DisturbanceRule | None = None,
         tilt_clock: Callable[[], float | None] = lambda: None,
-        noise_after_window: bool = False,
+        noise_after_window: bool = True,
         block_time: float = SETTLE_BLOCK_S,
     ) -> None:
         self.t_start = t
@@ -417,7 +417,7 @@ class DwellSegmenter:
         stamp_gap: float = math.inf,
         settle_from_data: bool = False,
         disturbance: DisturbanceRule | None = None,
-        noise_after_settle_window: bool = False,
+        noise_after_settle_window: bool = True,
         settle_block_time: float = SETTLE_BLOCK_S,
     ) -> None:
         """Start with no data.
