@@ -166,6 +166,8 @@ def one_fix(
             arw_floor=config.error_model().arw,
             stamp_gap=config.stream_timeout,
             settle_from_data=config.settle_from_data,
+            noise_after_settle_window=config.noise_after_settle_window,
+            settle_block_time=config.settle_block_time,
         )
         plain.feed_joints(a["joint_t"], a["angle"])
         plain.feed_tilts(a["tilt_t"], a["roll"], a["pitch"])
