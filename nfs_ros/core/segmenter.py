@@ -775,18 +775,19 @@ class DwellSegmenter:
                 "the turntable stream has stalled"
             )
 
+    def streams_past(self, stamp: float) -> bool:
+        """Have the gyro stream (and the tilt stream, once one was seen) passed ``stamp``: is
+        every sample stamped up to it in?"""
+        if self._latest_rate <= stamp:
+            return False
+        if self._latest_tilt is None:
+            return True
+        return self._latest_tilt + TILT_NEXT_SHARE * self._tilt_spacing > stamp
+
     def _finalize_ready(self, force: bool = False) -> None:
         while self._segments and self._segments[0].closed:
             segment = self._segments[0]
-            tilt_next = (
-                None
-                if self._latest_tilt is None
-                else self._latest_tilt + TILT_NEXT_SHARE * self._tilt_spacing
-            )
-            streams_past = self._latest_rate > segment.t_end and (
-                tilt_next is None or tilt_next > segment.t_end
-            )
-            if not (force or streams_past):
+            if not (force or self.streams_past(segment.t_end)):
                 return
             self._segments.popleft()
             self._finish(segment)

@@ -101,6 +101,9 @@ class FixRun:
         # the least latency seen from "dwell long enough" to the move (orchestration.sequence)
         self.move_lead = 0.0
         self.move_latency_pending: tuple[int, float] | None = None
+        # joint states kept from the segmenter and the bag while a stop is confirmed (None: fed
+        # at once): (stamp, angle, the message to record as (topic, data, log_time_ns) or None)
+        self.held_joints: list[tuple[float, float, tuple[str, bytes, int] | None]] | None = None
 
     def record(self, topic: str, data: bytes, stamp: float, log_time_ns: int) -> None:
         if self.recorder is not None and (self.freeze_stamp is None or stamp <= self.freeze_stamp):
@@ -129,6 +132,32 @@ class FixRun:
         self.segmenter.feed_tilt(t, roll, pitch)
         self.max_tilt = max(self.max_tilt, abs(roll), abs(pitch))
 
-    def on_joint(self, t: float, angle: float) -> None:
-        if self.freeze_stamp is None:  # else the last dwell is over: later moves are not ours
-            self.segmenter.feed_joint(t, angle)
+    def on_joint(
+        self, t: float, angle: float, message: tuple[str, bytes, int] | None = None
+    ) -> None:
+        """A joint state, and the message to record for it (topic, data, log_time_ns)."""
+        if self.freeze_stamp is not None:  # the last dwell is over: later moves are not ours
+            return
+        if self.held_joints is not None:
+            self.held_joints.append((t, angle, message))
+            return
+        if message is not None:
+            self.record(message[0], message[1], t, message[2])
+        self.segmenter.feed_joint(t, angle)
+
+    def hold_joints(self) -> None:
+        """Keep joint states from the segmenter and the bag: the open dwell counts no sample
+        stamped past the latest one fed, so a look once the streams have passed it sees what the
+        dwell will hold if it ends there, and so does a replay of the bag if it ends there (call
+        under ``lock``)."""
+        if self.held_joints is None:
+            self.held_joints = []
+
+    def release_joints(self) -> None:
+        """Record and feed the joint states held (call under ``lock``)."""
+        held, self.held_joints = self.held_joints, None
+        for t, _angle, message in held or []:
+            if message is not None:
+                self.record(message[0], message[1], t, message[2])
+        if held:
+            self.segmenter.feed_joints([t for t, _, _ in held], [a for _, a, _ in held])

@@ -20,6 +20,7 @@ from nfs_ros.core.demand import SCHEME as DEMAND_SCHEME
 from nfs_ros.core.demand import (
     STOP_MAX_TIME,
     STOP_PLAN,
+    STOP_TARGET,
     DemandPlanner,
     describe_stop,
 )
@@ -317,6 +318,9 @@ class FixSequence:
         # a stop only once the dwell under way holds min_dwell (else the segmenter drops it)
         least = config.min_dwell + MIN_DWELL_MARGIN
 
+        def look() -> str:  # a stop's confirmation: on what the dwell will hold (_confirm_stop)
+            return planner.stop(dwells_so_far(), remaining(), force=True)
+
         def until() -> str:
             with run.lock:
                 fresh = run.segmenter.open_dwell_duration - standing < least
@@ -328,6 +332,8 @@ class FixSequence:
             with run.lock:
                 standing = run.segmenter.open_dwell_duration
             reason = planner.stop(dwells_so_far(), remaining(), force=True)  # before a move
+            if reason == STOP_TARGET:
+                reason = await self._confirm_stop(run, cancelled, look)
             if reason:
                 break
             leg = planner.next_leg(dwells_so_far(), here, remaining(), move_cost)
@@ -344,6 +350,8 @@ class FixSequence:
                 run, position, stops - 1, stops, progress, feedback, cancelled,
                 sigma=sigma_deg, until=until, extend=leg.extend,
             )  # fmt: skip
+            if reason == STOP_TARGET:
+                reason = await self._confirm_stop(run, cancelled, look)
             with run.lock:
                 got = run.segmenter.open_dwell_duration - standing
             if not leg.extend:
@@ -360,6 +368,30 @@ class FixSequence:
             feedback(Phase.SOLVING.label, stops - 1, stops, 1.0, sigma_deg())
         dwells = await self._wait_dwells(run, stops)
         return self._solve(run, DEMAND_SCHEME, dwells, first_move)
+
+    async def _confirm_stop(
+        self, run: FixRun, cancelled: Callable[[], bool], look: Callable[[], str]
+    ) -> str:
+        """A look said stop: confirm it on exactly what the last dwell will hold if it ends
+        now. Joint states are held back (the open dwell counts nothing stamped past the latest
+        one fed), the streams are let pass that stamp (the samples in flight come in), and the
+        look is taken again: its sigma is then the fix's. Its reason, or '' to go on measuring
+        (the joint states held are fed: the dwell goes on)."""
+        with run.lock:
+            run.hold_joints()
+            upto = run.segmenter.latest_joint_stamp
+        deadline = time.monotonic() + FINALIZE_TIMEOUT
+        while upto is not None and time.monotonic() < deadline:
+            with run.lock:
+                if run.segmenter.streams_past(upto):
+                    break
+            check_run(run, cancelled, self.streams)
+            await self.streams.tick(LOOK_STEP)
+        reason = look()
+        if not reason:
+            with run.lock:
+                run.release_joints()
+        return reason
 
     async def _dwell_at(
         self,

@@ -215,9 +215,8 @@ class StreamInputs:
         with run.lock:
             if run.freeze_stamp is not None:
                 return
-            run.record(self.joint_sub.topic_name, data, t, time.time_ns())
             try:
-                run.on_joint(t, angle)
+                run.on_joint(t, angle, (self.joint_sub.topic_name, data, time.time_ns()))
             except EstimationError as exc:
                 run.fail(str(exc))
 

@@ -449,3 +449,51 @@ def test_a_target_with_an_explicit_plan_scheme_is_refused() -> None:
     asked = validate_request("", 0.0, True, 0.7, config, None)
     assert asked.demand is not None and asked.scheme == "adaptive"
     assert asked.demand.budget == config.max_fix_time
+
+
+class LaggingGyro:
+    """A run fed as the rig feeds it, but with the gyro's batches ``lag`` batches late (the 1 kHz
+    stream's pipeline lags the joint states on a real, loaded host)."""
+
+    def __init__(self, run: FixRun, lag: int) -> None:
+        self.run, self.lock, self.lag = run, run.lock, lag
+        self.late: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def on_joint(self, t: float, angle: float) -> None:
+        self.run.on_joint(t, angle)
+
+    def on_tilt(self, t: float, roll: float, pitch: float) -> None:
+        self.run.on_tilt(t, roll, pitch)
+
+    def on_rates(self, t: np.ndarray, rate: np.ndarray, variance: np.ndarray) -> None:
+        self.late.append((t, rate, variance))
+        while len(self.late) > self.lag:
+            self.run.on_rates(*self.late.pop(0))
+
+
+def test_a_target_stop_is_confirmed_on_the_samples_the_fix_solves() -> None:
+    """The look that stops a fix on demand and the fix see the same samples, however late the
+    gyro's come: the answer's sigma is the one the stop was decided on."""
+    config = OrchestratorConfig.from_mapping(
+        {"gyro.arw_deg_per_sqrt_h": 0.012, "settle_time": 0.2, "record": False}
+    )
+    latitude = math.radians(40.0)
+    rig = Rig(azimuth=math.radians(211.0), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    request = validate_request("", 0.0, True, latitude, config, None, 1.0, 0.0)
+    run = FixRun(config, request)
+    rig.run = LaggingGyro(run, lag=3)  # type: ignore[assignment]
+    start = rig.t
+    looks: list[float] = []
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig, clock=lambda: rig.t - start).run(
+            run,
+            publish=lambda _v: None,
+            finish=lambda: None,
+            feedback=lambda *fields: looks.append(fields[-1]),
+        )
+    )
+    assert outcome.success and outcome.stop_reason == "target", outcome.message
+    assert outcome.vehicle is not None
+    sigma = math.degrees(math.sqrt(outcome.vehicle.fix.variance))
+    assert sigma <= 1.0
+    assert sigma == pytest.approx(looks[-1], rel=1e-12, abs=0.0)  # the stop's own look

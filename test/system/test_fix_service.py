@@ -191,10 +191,8 @@ def test_a_fix_on_demand_reports_its_sigma_stops_at_the_target_and_replays(
     assert result.success, result.message
     assert result.stop_reason == "target", result.message
     assert result.fix.scheme == "adaptive"
-    # the stop's look saw fewer samples than the fix solves: rarely (a loaded host, a noise
-    # level at its significance test) the fix's sigma ends above the target, and the answer says so
-    if math.degrees(math.sqrt(result.fix.variance)) > 2.0:
-        assert "predicted at the stop" in result.message, result.message
+    # the stop is confirmed on the samples the fix solves (sequence._confirm_stop)
+    assert math.degrees(math.sqrt(result.fix.variance)) <= 2.0, result.message
     sigmas = [f.predicted_sigma_deg for f in feedback if math.isfinite(f.predicted_sigma_deg)]
     assert sigmas and sigmas[-1] <= 2.0  # the feedback's last sigma: the one the stop saw
     error = angle_error_deg(math.degrees(result.fix.azimuth), harness.truth_deg)
