@@ -119,6 +119,24 @@ class Rig:
         return [start, end]
 
 
+LATITUDE = math.radians(40.0)
+
+
+def planned_fix(
+    scheme: str, dwell_time: float, rig_type: type[Rig] = Rig, **parameters: object
+) -> tuple[Rig, FixRun]:
+    """A rig (azimuth 123.4 deg, 40 deg latitude, KVH-grade ARW) and the run of a fix by
+    ``scheme`` over it, fed by the rig (``parameters``: more orchestrator parameters)."""
+    config = OrchestratorConfig.from_mapping(
+        {"scheme": scheme, "dwell_time": dwell_time, "settle_time": 0.2, "record": False,
+         **parameters}
+    )  # fmt: skip
+    rig = rig_type(azimuth=math.radians(123.4), latitude=LATITUDE, arw_deg_per_sqrt_h=0.012)
+    run = FixRun(config, validate_request("", 0.0, True, LATITUDE, config, None))
+    rig.run = run
+    return rig, run
+
+
 def test_a_four_position_fix_runs_without_ros() -> None:
     config = OrchestratorConfig.from_mapping(
         {"scheme": "four_position", "dwell_time": 3.0, "settle_time": 0.2, "record": False}
@@ -153,13 +171,7 @@ def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
     """symmetric visits 0-90-180-0 (the quadrant between the mains); adaptive's coarse stage is
     0-90-180 and it goes to the nearer of its fine pair first. Either way the fix stays within
     its sigma."""
-    config = OrchestratorConfig.from_mapping(
-        {"scheme": scheme, "dwell_time": 4.0, "settle_time": 0.2, "record": False}
-    )
-    latitude = math.radians(40.0)
-    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
-    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
-    rig.run = run
+    rig, run = planned_fix(scheme, 4.0)
     published: list[VehicleFix] = []
     outcome = asyncio.run(
         FixSequence(rig, rig, rig, rig).run(run, publish=published.append, finish=lambda: None)
@@ -206,13 +218,7 @@ def test_the_adaptive_fine_stage_is_planned_before_the_last_coarse_dwell_ends(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """Solving the coarse stage at its end would keep the table idle while it runs."""
-    config = OrchestratorConfig.from_mapping(
-        {"scheme": "adaptive", "dwell_time": 12.0, "settle_time": 0.2, "record": False}
-    )
-    latitude = math.radians(40.0)
-    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
-    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
-    rig.run = run
+    rig, run = planned_fix("adaptive", 12.0)
     planned_at: list[tuple[int, float]] = []  # (dwells done, s of the open one) when planned
     plan_fine = FixSequence._plan_fine_stage
 
@@ -251,13 +257,8 @@ class SlowJointRig(Rig):
 
 
 def test_a_dwell_left_for_a_move_ends_on_the_gyro_samples_not_the_slower_joint_states() -> None:
-    config = OrchestratorConfig.from_mapping(
-        {"scheme": "four_position", "dwell_time": 3.0, "settle_time": 0.2, "record": False}
-    )
-    latitude = math.radians(40.0)
-    rig = SlowJointRig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
-    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
-    rig.run = run
+    rig, run = planned_fix("four_position", 3.0, SlowJointRig)
+    assert isinstance(rig, SlowJointRig)
     outcome = asyncio.run(
         FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
     )
@@ -345,14 +346,8 @@ def test_disturbances_beyond_the_retries_fail_the_fix_with_the_reason() -> None:
 
 
 def test_a_tilt_that_does_not_come_back_fails_the_fix_with_the_reason() -> None:
-    config = OrchestratorConfig.from_mapping(
-        {"scheme": "four_position", "dwell_time": 4.0, "settle_time": 0.2, "record": False}
-    )
-    latitude = math.radians(40.0)
-    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
+    rig, run = planned_fix("four_position", 4.0)
     rig.tilt_step = (1002.0, math.radians(0.05))  # 2 s into the first dwell, beyond 0.02 deg
-    run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
-    rig.run = run
     outcome = asyncio.run(
         FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
     )
