@@ -51,6 +51,7 @@ WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request wai
 #: (a 1 Hz GNSS topic is discovered and delivers within it); later, no NavSatFix: no latitude
 NAVSAT_GRACE = 3.0
 HOME_TOLERANCE = 1e-9  # rad: already home, no move
+FRESH_JOINT_WAIT = 1.0  # s at most for fresh joint states before believing the table is home
 MAX_MOVE_LEAD = 0.5  # s: a longer "latency" to a move is not one (a stall): not learnt
 MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a dwell holds before it may end early (demand, lead)
 
@@ -614,6 +615,14 @@ class FixSequence:
         if not self.turntable.available():
             return "turntable/rotate not available to return home"
         angle = self.turntable.angle()
+        if angle is not None and abs(angle) < HOME_TOLERANCE:
+            # home by the latest joint state seen, but a move stopped just after it began (a
+            # cancel) may not have shown yet: believe it once two more have come (1 s at most)
+            joints = self.streams.stats("joint")
+            since, deadline = joints.count, time.monotonic() + FRESH_JOINT_WAIT
+            while joints.count < since + 2 and time.monotonic() < deadline:
+                await self.streams.tick(LOOK_STEP)
+            angle = self.turntable.angle()
         if angle is not None and abs(angle) < HOME_TOLERANCE:
             return ""
         try:

@@ -492,3 +492,26 @@ def test_a_target_stop_is_confirmed_on_the_samples_the_fix_solves() -> None:
     sigma = math.degrees(math.sqrt(outcome.vehicle.fix.variance))
     assert sigma <= 1.0
     assert sigma == pytest.approx(looks[-1], rel=1e-12, abs=0.0)  # the stop's own look
+
+
+class StaleAngleRig(Rig):
+    """The table stands at 0.2 deg (a move stopped by a cancel just after it began), but the
+    joint states seen so far still say 0 until the next ones come."""
+
+    def __init__(self) -> None:
+        super().__init__(azimuth=0.0, latitude=LATITUDE, arw_deg_per_sqrt_h=0.012)
+        self.theta = math.radians(0.2)
+        self.seen = 0.0
+
+    def angle(self) -> float | None:
+        return self.seen
+
+    def advance(self, span: float) -> None:
+        super().advance(span)
+        self.seen = self.theta  # the joint states of this span show where it is
+
+
+def test_going_home_does_not_trust_a_joint_state_from_before_the_last_move() -> None:
+    rig = StaleAngleRig()
+    assert asyncio.run(FixSequence(rig, rig, rig, rig).go_home(10.0)) == ""
+    assert rig.moves == [0.0]  # it went home: the table was not there
