@@ -235,15 +235,12 @@ def simulate_cell(
     d = dwell if dwell is not None else dwell_time_for(scheme)
     fixes = run.visit_plan(plan(scheme, d, positions=MULTI_POSITIONS), settle=SETTLE)
     if scheme == "adaptive":
-        coarse = solve_many("adaptive", fixes, lat_used, cfg)
-        # the nearer of the pair first from the last coarse stop, as the orchestrator does; a
-        # refused coarse fix: the fine stage still runs (at 0/180) so the batch stays whole
-        fine = [
-            plan_adaptive_fine(c, d, f[-1].angle)
-            if isinstance(c, Fix)
-            else plan("two_position", d)[:2]
-            for c, f in zip(coarse, fixes, strict=True)
-        ]
+        coarse = estimators.coarse_azimuth_many(
+            fixes, latitude=[float(x) for x in lat_used], errors=cfg.error_model()
+        )
+        # the nearer of the pair first from the last coarse stop, as the orchestrator does
+        last = [f[-1].angle for f in fixes]
+        fine = [plan_adaptive_fine(float(c), d, h) for c, h in zip(coarse, last, strict=True)]
         angles = np.array([[p.angle for p in f] for f in fine])
         more = run.visit(angles, [d, d], ["fine", "fine"], settle=SETTLE)
         fixes = [a + b for a, b in zip(fixes, more, strict=True)]

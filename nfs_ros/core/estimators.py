@@ -373,6 +373,38 @@ def _source_columns(
     return cols
 
 
+@dataclass(frozen=True)
+class _GyroModel:
+    """What a solve needs first: the white-noise variance of each dwell mean and the drifting
+    bias's covariance, their inverse sum, the base normal and the model coefficients."""
+
+    noise_var: Array
+    bias_cov: Array
+    gyro_inv: Array
+    base: BaseNormal
+    a: Array
+    b: Array
+    c: Array
+
+
+def _gyro_model(b: BatchInput, errors: ErrorModel) -> _GyroModel:
+    noise_var = _noise_variance(b, errors)
+    cb = _bias_cov(b, errors)
+    sigma_gyro: Array = cb + noise_var[:, :, None] * np.eye(b.theta.shape[1])
+    tilt_var = errors.tilt_sigma**2
+    base = estimate_base_normal(
+        b.theta,
+        b.roll,
+        b.pitch,
+        b.roll_var + tilt_var,
+        b.pitch_var + tilt_var,
+        errors.tilt_bias_sigma,
+    )
+    a, bb, c = _coefficients(b.theta, base.up_xy, b.latitude)
+    gyro_inv = np.asarray(np.linalg.inv(sigma_gyro), dtype=float)
+    return _GyroModel(noise_var, cb, gyro_inv, base, a, bb, c)
+
+
 def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
     """Vectorised solve of R fixes of n dwells (used by solve and the benchmarks).
 
@@ -383,25 +415,13 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
     r, n = b.theta.shape
     lat = b.latitude
     tmid = 0.5 * (b.t_start + b.t_end)
-    noise_var = _noise_variance(b, errors)
-    cb = _bias_cov(b, errors)
-    sigma_gyro: Array = cb + noise_var[:, :, None] * np.eye(n)
-    tilt_var = errors.tilt_sigma**2
-    base = estimate_base_normal(
-        b.theta,
-        b.roll,
-        b.pitch,
-        b.roll_var + tilt_var,
-        b.pitch_var + tilt_var,
-        errors.tilt_bias_sigma,
-    )
-    a, bb, c = _coefficients(b.theta, base.up_xy, lat)
+    g = _gyro_model(b, errors)
+    noise_var, cb, base, a, bb, c = g.noise_var, g.bias_cov, g.base, g.a, g.b, g.c
     x_bias = _nuisance(tmid, np.zeros(r, dtype=bool))[:, :, :1]
     x_drift = _nuisance(tmid, np.ones(r, dtype=bool))
 
     # pass 1: gyro noise only; pass 2: every source in the covariance, at the pass-1 heading
-    gyro_inv = np.asarray(np.linalg.inv(sigma_gyro), dtype=float)
-    gamma = _minima(_quadratic_form(b.rate, a, bb, c, _projector(gyro_inv, x_bias)))[0]
+    gamma = _minima(_quadratic_form(b.rate, a, bb, c, _projector(g.gyro_inv, x_bias)))[0]
     cols = _source_columns(b, base, gamma, errors)
     parts: dict[str, Array] = {"noise": noise_var[:, :, None] * np.eye(n), "drift": cb}
     for key, vs in cols.items():
@@ -524,6 +544,38 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
         drift_estimated=drift,
         base=base,
     )
+
+
+def coarse_azimuth_batch(b: BatchInput, errors: ErrorModel) -> Array:
+    """Per fix, the heading (rad) its dwells give with the gyro bias taken as zero: the adaptive
+    scheme's coarse stage (two stops, 0° and 90°) places its east-west pair with it.
+
+    Two positions cannot separate the heading from the bias with the Earth rate's magnitude
+    known: RSS(γ) with the bias free vanishes at two headings. With the bias at zero the
+    minimum is unique (the Earth-rate circle's point nearest the two rates); a constant bias b
+    moves it by up to asin(√2·b/Ω_h) (3.8° for 0.5 °/h at 45°). Only the placement uses it:
+    the fix solves the bias and the heading from every dwell, so its σ stays honest and a
+    misplaced pair only costs information (σ ∝ 1/cos of the misplacement).
+    """
+    g = _gyro_model(b, errors)
+    return wrap_2pi(_minima(_quadratic_form(b.rate, g.a, g.b, g.c, g.gyro_inv))[0])
+
+
+def coarse_azimuth(dwells: Sequence[Dwell], *, latitude: float, errors: ErrorModel) -> float:
+    """The heading of ``dwells`` with the gyro bias taken as zero (:func:`coarse_azimuth_batch`).
+
+    Raises:
+        EstimationError: no dwells, non-finite data, unusable latitude, all dwells at one angle.
+    """
+    if not dwells:
+        raise EstimationError("coarse heading: no dwells")
+    b = batch_input(dwells, latitude)
+    if len(_clusters([d.angle for d in dwells])) < 2:
+        raise EstimationError("coarse heading: all dwells at one angle")
+    azimuth = float(coarse_azimuth_batch(b, errors)[0])
+    if not math.isfinite(azimuth):
+        raise EstimationError("coarse heading: non-finite result")
+    return azimuth
 
 
 # -- one fix from dwells --------------------------------------------------------------------
@@ -697,13 +749,7 @@ def solve_many(
             continue
         groups.setdefault(len(dwells), []).append((i, row))
     for rows in groups.values():
-        stacked = BatchInput(
-            **{
-                name: np.concatenate([getattr(row, name) for _, row in rows], axis=0)
-                for name in BatchInput.__dataclass_fields__
-            }
-        )
-        res = solve_batch(scheme, stacked, errors)
+        res = solve_batch(scheme, _stack([row for _, row in rows]), errors)
         for k, (i, _) in enumerate(rows):
             out[i] = (
                 fix_from_batch(res, k, scheme, lats[i], fixes[i])
@@ -711,6 +757,24 @@ def solve_many(
                 else EstimationError(f"{scheme}: {res.reason[k]}")
             )
     return [x for x in out if x is not None]
+
+
+def _stack(rows: Sequence[BatchInput]) -> BatchInput:
+    """One BatchInput of the fixes of ``rows`` (all of as many dwells)."""
+    return BatchInput(
+        **{
+            name: np.concatenate([getattr(row, name) for row in rows], axis=0)
+            for name in BatchInput.__dataclass_fields__
+        }
+    )
+
+
+def coarse_azimuth_many(
+    fixes: Sequence[Sequence[Dwell]], *, latitude: Sequence[float], errors: ErrorModel
+) -> Array:
+    """:func:`coarse_azimuth` of many fixes of as many dwells each, in one batch (rad)."""
+    rows = [batch_input(d, lat) for d, lat in zip(fixes, latitude, strict=True)]
+    return coarse_azimuth_batch(_stack(rows), errors)
 
 
 def fix_from_batch(

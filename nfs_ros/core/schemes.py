@@ -5,19 +5,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from nfs_ros.core.types import SCHEMES, Fix
+from nfs_ros.core.types import SCHEMES
 from nfs_ros.core.units import angle_between, wrap_2pi
 from nfs_ros.errors import ConfigError
 
 #: Quadrant position dwell as a fraction of dwell_time: it resolves the east/west mirror and,
 #: entering the fit with the other dwells, carries the heading near the main axis (γ ≈ θ, θ + π).
 QUADRANT_FRACTION = 0.25
-#: The adaptive coarse stage: a0, a0 + 90°, a0 + 180°, dwell_time/6 each (dwell_time/2 in all).
-#: Three positions with the bias unknown fix the heading without ambiguity (a0 and a0 + 180° give
-#: the cosine and the bias, a0 + 90° the sine), and end half a turn from where the table stood:
-#: one move fewer than a full circle of four, and the fine pair is at most 90° away.
-ADAPTIVE_COARSE_POSITIONS = 3
-ADAPTIVE_COARSE_FRACTION = 1.0 / 6.0
+#: The adaptive coarse stage: a0 and a0 + 90°, dwell_time/4 each (dwell_time/2 in all). With the
+#: gyro bias taken as zero (estimators.coarse_azimuth) the two give the axis's cosine and sine:
+#: enough to place the east-west pair, 90° of travel. A stop at a0 + 180° to see the bias was
+#: one more move and settle (~1.8 s) for a placement that a bias of 0.5 °/h at 45° moves by
+#: < 4° (σ × 1.002). The fix itself solves the bias from every dwell.
+ADAPTIVE_COARSE_POSITIONS = 2
+ADAPTIVE_COARSE_FRACTION = 0.25
 #: Positions the adaptive scheme adds after its coarse stage (east, west; dwell_time each).
 ADAPTIVE_FINE_POSITIONS = 2
 
@@ -46,7 +47,7 @@ def plan(
         scheme: one of SCHEMES.
         dwell_time: dwell of each main position (s); the symmetric scheme splits its first
             position in two halves (0-180-0 with T/2, T, T/2); the adaptive coarse stage uses
-            three positions a0, a0 + 90°, a0 + 180° of dwell_time/6 (its fine stage comes from
+            two positions a0, a0 + 90° of dwell_time/4 (its fine stage comes from
             plan_adaptive_fine).
         resolve_quadrant: add the short 90° position of the two-position schemes.
         positions: number of equally spaced positions of multi_position (≥ 3).
@@ -112,18 +113,21 @@ def _circle(a0: float, n: int, dwell: float, role: str) -> list[PlannedPosition]
 
 
 def plan_adaptive_fine(
-    coarse: Fix, dwell_time: float, here: float | None = None
+    coarse_azimuth: float, dwell_time: float, here: float | None = None
 ) -> list[PlannedPosition]:
     """Stage 2 of the adaptive scheme: the axis east and west, dwell_time each; the one nearer
     to the table's angle ``here`` (rad, the last coarse position) first, else east first.
 
-    At θ the axis points at azimuth γ0 − θ, so east (π/2) is θ = γ̂0 − π/2. East-west or
+    ``coarse_azimuth`` (rad) is the coarse stage's heading (estimators.coarse_azimuth). At θ the
+    axis points at azimuth γ0 − θ, so east (π/2) is θ = γ̂0 − π/2. East-west or
     west-east gives the same fix (the estimator does not depend on the order of the dwells);
     the travel differs by up to 180°.
     """
     if not (math.isfinite(dwell_time) and dwell_time > 0.0):
         raise ConfigError(f"dwell_time must be > 0 s, got {dwell_time!r}")
-    east = wrap_2pi(coarse.azimuth - math.pi / 2)
+    if not math.isfinite(coarse_azimuth):
+        raise ConfigError(f"the coarse heading must be finite, got {coarse_azimuth!r}")
+    east = wrap_2pi(coarse_azimuth - math.pi / 2)
     pair = [
         PlannedPosition(east, dwell_time, "fine"),
         PlannedPosition(wrap_2pi(east + math.pi), dwell_time, "fine"),

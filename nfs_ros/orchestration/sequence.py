@@ -24,7 +24,7 @@ from nfs_ros.core.demand import (
     DemandPlanner,
     describe_stop,
 )
-from nfs_ros.core.estimators import solve, solve_positions
+from nfs_ros.core.estimators import coarse_azimuth, solve, solve_positions
 from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
 from nfs_ros.core.types import Dwell, Fix
 from nfs_ros.errors import FixAbortedError, NfsError
@@ -544,13 +544,13 @@ class FixSequence:
             raise FixAbortedError(
                 f"adaptive: {len(coarse)} coarse dwells found, expected {coarse_count}"
             )
-        # three positions (0-90-180 from where the table stood) and the bias: one heading
-        coarse_fix = solve(
-            "adaptive", coarse, latitude=request.latitude, errors=run.config.error_model()
-        )
+        # two positions (0 and 90° from where the table stood), the bias taken as zero: enough
+        # to place the pair; the fix solves the bias from all four
+        errors = run.config.error_model()
+        azimuth = coarse_azimuth(coarse, latitude=request.latitude, errors=errors)
         here = self.turntable.angle()
         return plan_adaptive_fine(
-            coarse_fix, request.dwell_time, coarse[-1].angle if here is None else here
+            azimuth, request.dwell_time, coarse[-1].angle if here is None else here
         )
 
     # -- passive: whatever the streams show ---------------------------------------------------

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from rigid_body import OMEGA, rigid_dwells
 
-from nfs_ros.core.estimators import solve, solve_many, solve_positions
+from nfs_ros.core.estimators import coarse_azimuth, solve, solve_many, solve_positions
 from nfs_ros.core.model import bias_mean_covariance
 from nfs_ros.core.schemes import plan, plan_adaptive_fine
 from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel, Fix
@@ -24,9 +24,9 @@ RAD = math.radians
 def _scheme_dwells(scheme: str, gamma: float, lat: float, **kw: float) -> list[Dwell]:
     positions = plan(scheme, 60.0)
     angles = [p.angle for p in positions]
-    if scheme == "adaptive":  # the fine stage as planned from a (here perfect) coarse fix
-        coarse = solve("adaptive", rigid_dwells(gamma, lat, angles, **kw),
-                       latitude=lat, errors=EM)
+    if scheme == "adaptive":  # the fine stage as planned from the coarse heading (bias as zero:
+        # rigid_dwells' 4 deg/h bias misplaces the pair by up to 35 deg; the fix still solves it)
+        coarse = coarse_azimuth(rigid_dwells(gamma, lat, angles, **kw), latitude=lat, errors=EM)
         angles += [p.angle for p in plan_adaptive_fine(coarse, 60.0, angles[-1])]
     return rigid_dwells(gamma, lat, angles, **kw)
 
@@ -186,7 +186,7 @@ def test_the_order_of_the_dwells_does_not_matter(scheme: str) -> None:
     kw = {"base_roll": RAD(1.0), "base_pitch": RAD(-0.5)}
     if scheme == "adaptive":
         dwells = _noisy(_scheme_dwells("adaptive", gamma, lat, **kw), 1e-14, 3)
-        orders = [[0, 1, 2, 4, 3], [4, 3, 2, 1, 0]]
+        orders = [[0, 1, 3, 2], [3, 2, 1, 0]]
     else:
         angles = [0.0, math.pi] + ([math.pi / 2] if scheme == "two_position" else [])
         roles = ["main", "main", "quadrant"][: len(angles)]
@@ -203,26 +203,49 @@ def test_the_order_of_the_dwells_does_not_matter(scheme: str) -> None:
             assert fix.azimuth_alternative == pytest.approx(ref.azimuth_alternative, abs=1e-9)
 
 
-def test_adaptive_coarse_stage_three_stops_one_heading_fine_pair_near() -> None:
-    """The coarse stage is 0-90-180 at dwell_time/6 (dwell_time/2 in all): its three dwells
-    with the bias unknown give one heading at any heading (0/180 the cosine and the bias, 90 the
-    sine), and the fine pair (axis east and west) starts at most 90 deg from the last stop."""
+def test_adaptive_coarse_stage_two_stops_place_the_pair_the_fix_solves_the_bias() -> None:
+    """The coarse stage is 0-90 at dwell_time/4 (dwell_time/2 in all). Its heading, with the bias
+    taken as zero, is exact without bias and off by at most asin(sqrt(2) b / Omega_h) with a bias
+    b; the pair (axis east and west of it) starts at most 90 deg from the last stop; the fix over
+    all four dwells solves the bias and gets the heading exactly wherever the pair went."""
     coarse = plan("adaptive", 30.0)
-    assert [round(math.degrees(p.angle)) for p in coarse] == [0, 90, 180]
-    assert [p.dwell for p in coarse] == pytest.approx([5.0] * 3)
+    assert [round(math.degrees(p.angle)) for p in coarse] == [0, 90]
+    assert [p.dwell for p in coarse] == pytest.approx([7.5] * 2)
     lat = RAD(45.0)
+    omega_h = 7.2921150e-5 * math.cos(lat)
+    tilt = {"base_roll": RAD(1.5), "base_pitch": RAD(-0.8)}
     for k, gamma in enumerate(RAD(a) for a in range(0, 360, 30)):
-        dwells = _noisy(rigid_dwells(gamma, lat, [p.angle for p in coarse], dwell=5.0),
-                        1e-14, k)
-        fix = solve("adaptive", dwells, latitude=lat, errors=EM)
-        assert not fix.ambiguous
-        assert abs(wrap_pi(fix.azimuth - gamma)) < 5.0 * math.sqrt(fix.variance)
-        first, second = plan_adaptive_fine(fix, 30.0, coarse[-1].angle)
-        assert abs(wrap_pi(first.angle - math.pi)) <= math.pi / 2 + 1e-9
-        assert abs(wrap_pi(second.angle - first.angle)) == pytest.approx(math.pi)
-        # the axis (azimuth γ − θ) east and west
-        axes = sorted(math.degrees(wrap_pi(fix.azimuth - p.angle)) for p in (first, second))
-        assert axes == pytest.approx([-90.0, 90.0])
+        for bias in (0.0, 5e-6, -1.2e-5):  # 0, 1.0 and 2.5 deg/h
+            kw = dict(tilt, bias=bias, dwell=7.5)
+            stage = rigid_dwells(gamma, lat, [p.angle for p in coarse], **kw)
+            azimuth = coarse_azimuth(stage, latitude=lat, errors=EM)
+            bound = math.asin(math.sqrt(2.0) * abs(bias) / omega_h) + 1e-9
+            assert abs(wrap_pi(azimuth - gamma)) <= bound
+            first, second = plan_adaptive_fine(azimuth, 30.0, coarse[-1].angle)
+            assert abs(wrap_pi(first.angle - math.pi / 2)) <= math.pi / 2 + 1e-9
+            assert abs(wrap_pi(second.angle - first.angle)) == pytest.approx(math.pi)
+            axes = sorted(math.degrees(wrap_pi(azimuth - p.angle)) for p in (first, second))
+            assert axes == pytest.approx([-90.0, 90.0])
+            angles = [p.angle for p in coarse] + [first.angle, second.angle]
+            dwells = _timed(_noisy(rigid_dwells(gamma, lat, angles, **kw), 1e-16, k),
+                            [7.5, 7.5, 30.0, 30.0])
+            fix = solve("adaptive", dwells, latitude=lat, errors=EM)
+            assert not fix.ambiguous and fix.reliable, fix.warning
+            assert abs(wrap_pi(fix.azimuth - gamma)) < 5.0 * math.sqrt(fix.variance)
+            assert fix.gyro_bias == pytest.approx(bias, abs=1e-7)
+
+
+def test_a_coarse_heading_needs_two_angles() -> None:
+    lat = RAD(45.0)
+    with pytest.raises(EstimationError, match="one angle"):
+        coarse_azimuth(rigid_dwells(0.3, lat, [0.0, 0.0]), latitude=lat, errors=EM)
+
+
+def _timed(dwells: list[Dwell], durations: list[float], gap: float = 3.0) -> list[Dwell]:
+    """The dwells with these durations, one after the other with ``gap`` s between."""
+    starts = np.cumsum([0.0] + [d + gap for d in durations[:-1]])
+    return [replace(d, t_start=float(t), duration=t_len)
+            for d, t, t_len in zip(dwells, starts, durations, strict=True)]
 
 
 def _noisy(dwells: list[Dwell], var: float, seed: int) -> list[Dwell]:

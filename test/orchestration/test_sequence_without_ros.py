@@ -169,7 +169,7 @@ def test_a_four_position_fix_runs_without_ros() -> None:
 @pytest.mark.parametrize("scheme", ["symmetric_two_position", "adaptive"])
 def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
     """symmetric visits 0-90-180-0 (the quadrant between the mains); adaptive's coarse stage is
-    0-90-180 and it goes to the nearer of its fine pair first. Either way the fix stays within
+    0-90 and it goes to the nearer of its fine pair first. Either way the fix stays within
     its sigma."""
     rig, run = planned_fix(scheme, 4.0)
     published: list[VehicleFix] = []
@@ -180,13 +180,13 @@ def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
     moves = [round(math.degrees(a)) % 360 for a in rig.moves]
     if scheme == "symmetric_two_position":
         assert moves == [90, 180, 0]  # and the table ends at home: no move back
-    else:  # coarse 0 (no move), 90, 180; then the fine pair, the nearer one within 90 deg
-        assert moves[:2] == [90, 180]
-        fine = moves[2:4]
+    else:  # coarse 0 (no move), 90; then the fine pair, the nearer one within 90 deg; home
+        assert moves[0] == 90 and len(moves) >= 3
+        fine = moves[1:3]
         assert abs(math.remainder(math.radians(fine[1] - fine[0]), 2 * math.pi)) == (
             pytest.approx(math.pi, abs=0.02)
         )
-        travel = [abs(math.remainder(math.radians(f - 180), 2 * math.pi)) for f in fine]
+        travel = [abs(math.remainder(math.radians(f - 90), 2 * math.pi)) for f in fine]
         assert travel[0] <= travel[1] and travel[0] <= math.pi / 2 + 0.02
     error = math.remainder(published[0].azimuth - rig.azimuth, 2 * math.pi)
     assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
@@ -232,11 +232,11 @@ def test_the_adaptive_fine_stage_is_planned_before_the_last_coarse_dwell_ends(
     )
     assert outcome.success, outcome.message
     ((done, open_for),) = planned_at
-    coarse = 12.0 / 6
-    assert done == 2  # during the third coarse dwell, PLAN_AHEAD before its end
+    coarse = 12.0 / 4
+    assert done == 1  # during the second coarse dwell, PLAN_AHEAD before its end
     assert coarse - PLAN_AHEAD - TICK <= open_for < coarse, planned_at
     durations = [d.duration for d in run.segmenter.dwells]
-    assert len(durations) == 5 and coarse <= durations[2] <= coarse + LOOK_STEP + 1.0 / GYRO_HZ
+    assert len(durations) == 4 and coarse <= durations[1] <= coarse + LOOK_STEP + 1.0 / GYRO_HZ
 
 
 class SlowJointRig(Rig):

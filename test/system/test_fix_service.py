@@ -150,10 +150,10 @@ def test_adaptive_fix_replays_exactly(harness: Harness) -> None:
     answer = harness.call_find_north(scheme="adaptive", dwell_time=4.0, timeout=90.0)
     assert answer.success, answer.message
     fix = answer.fix
-    assert len(fix.positions) == 5  # coarse 0-90-180, then the fine pair
+    assert len(fix.positions) == 4  # coarse 0-90, then the fine pair
     # the fine stage puts the axis east and west: θ = γ0 - 90 deg and γ0 + 90 deg (the pair in
     # the order of less travel from the last coarse position)
-    fine = [math.degrees(a) for a in fix.positions[3:]]
+    fine = [math.degrees(a) for a in fix.positions[2:]]
     east = (harness.truth_deg - 90.0) % 360.0
     assert min(abs(angle_error_deg(f, east)) for f in fine) < 20.0
     assert abs(angle_error_deg(fine[1], fine[0] + 180.0)) < 1e-6
