@@ -42,6 +42,9 @@ from nfs_ros.orchestration.vehicle import VehicleFix, to_vehicle
 #: s, the shortest wait for a dwell's last samples: the intake hands them over in batches this
 #: far apart (orchestration/intake.py GATHER_PERIOD)
 LOOK_STEP = 0.02
+#: The adaptive fine pair this far (rad) off east-west of the fix is logged (σ costs up to
+#: 1/cos: 3.5 % at 15°); the DSP-1760's 0.5 °/h bias moves it by < 4° at 45° latitude.
+PAIR_OFF_REPORTED = math.radians(15.0)
 #: s before a dwell's end at which ``before_end`` plans what follows it (the adaptive fine
 #: stage: a coarse solve, 15-50 ms, more on a loaded host), so the move needs no wait for it
 PLAN_AHEAD = 0.25
@@ -247,7 +250,24 @@ class FixSequence:
         )
         dwells = await self._wait_dwells(run, len(positions))
         run.stop_reason = STOP_PLAN
-        return self._solve(run, request.scheme, dwells, first_move)
+        result = self._solve(run, request.scheme, dwells, first_move)
+        if request.scheme == "adaptive" and fine:
+            self._report_pair_placement(result.fix, fine[0].angle)
+        return result
+
+    def _report_pair_placement(self, fix: Fix, fine_angle: float) -> None:
+        """Log how far the fine pair was from east-west of the fix, when that cost accuracy:
+        the coarse heading takes the gyro bias as zero, and a bias not small against the
+        horizontal Earth rate moves it (the fix solved the bias; its σ is that of the positions
+        measured, up to 1/cos of the misplacement above the best)."""
+        off = abs(math.remainder(fine_angle - (fix.azimuth - math.pi / 2), math.pi))
+        if off > PAIR_OFF_REPORTED:
+            self.log.info(
+                f"adaptive: the fine pair was {math.degrees(off):.1f} deg off east-west of the "
+                f"fix (placed with the gyro bias taken as zero; the fix's bias "
+                f"{math.degrees(fix.gyro_bias) * 3600.0:.2f} deg/h): sigma up to "
+                f"{1.0 / math.cos(off):.2f}x the best"
+            )
 
     def _solve(
         self, run: FixRun, scheme: str, dwells: list[Dwell], first_move: float

@@ -192,6 +192,29 @@ def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
     assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
 
 
+@pytest.mark.parametrize("bias_deg_per_h", [0.0, 4.0])
+def test_an_adaptive_pair_misplaced_by_the_gyro_bias_is_logged_and_the_fix_holds(
+    bias_deg_per_h: float,
+) -> None:
+    """The coarse stage places the pair with the bias taken as zero: 4 deg/h (a third of the
+    horizontal Earth rate at 40 deg) moves it by ~20 deg at this heading; the fix solves the
+    bias from all four dwells and stays within its sigma, and the log says what it cost."""
+    rig, run = planned_fix("adaptive", 8.0)
+    bias = math.radians(bias_deg_per_h) / 3600.0
+    rig.bumps = [(0.0, math.inf, bias)]
+    published: list[VehicleFix] = []
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=published.append, finish=lambda: None)
+    )
+    assert outcome.success, outcome.message
+    fix = published[0].fix
+    error = math.remainder(fix.azimuth - rig.azimuth, 2 * math.pi)
+    assert abs(error) < 5 * math.sqrt(fix.variance)
+    assert fix.gyro_bias == pytest.approx(bias, abs=0.2 * abs(bias) + 4e-6)
+    said = [m for m in rig._log if "fine pair was" in m]
+    assert bool(said) == (bias_deg_per_h > 0.0), rig._log
+
+
 def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan() -> None:
     config = OrchestratorConfig.from_mapping(
         {"scheme": "four_position", "dwell_time": 3.0, "settle_time": 0.2, "record": False}
