@@ -507,7 +507,7 @@ def simulate_fix(
         resolve_quadrant: for the two-position schemes.
         positions: for multi_position.
         fine_plan: adaptive only: the second stage from the coarse dwells (the orchestrator's
-            solve + schemes.plan_adaptive_fine; sim/ does not estimate).
+            estimators.coarse_azimuth + schemes.plan_adaptive_fine; sim/ does not estimate).
         axis_misalignment: (azimuth, elevation) of the sensitive axis in the platform, rad.
         floors: (arw, bias instability) floors of the dwell statistics.
 
