@@ -156,7 +156,8 @@ def test_adaptive_fix_replays_exactly(harness: Harness) -> None:
     fine = [math.degrees(a) for a in fix.positions[2:]]
     east = (harness.truth_deg - 90.0) % 360.0
     assert min(abs(angle_error_deg(f, east)) for f in fine) < 20.0
-    assert abs(angle_error_deg(fine[1], fine[0] + 180.0)) < 1e-6
+    # planned exactly opposite; reached within a few encoder counts (0.00023 deg each)
+    assert abs(angle_error_deg(fine[1], fine[0] + 180.0)) < 0.005
     error = angle_error_deg(math.degrees(fix.azimuth), harness.truth_deg)
     assert abs(error) < 4.0 * math.degrees(math.sqrt(fix.variance))
     bag = answer.message.rsplit("; bag ", 1)[1]
