@@ -204,6 +204,6 @@ def test_a_fix_on_demand_reports_its_sigma_stops_at_the_target_and_replays(
 
 
 def test_plan_shorter_than_min_dwell_is_refused(harness: Harness) -> None:
-    answer = harness.call_find_north(scheme="adaptive", dwell_time=2.0)
+    answer = harness.call_find_north(scheme="adaptive", dwell_time=1.5)  # coarse stops of 0.375 s
     assert not answer.success
     assert "below min_dwell" in answer.message
