@@ -3,6 +3,7 @@ project(nfs_interfaces)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
 
@@ -12,7 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/Rotate.srv"
   "srv/FindNorth.srv"
   "action/FindNorth.action"
-  DEPENDENCIES std_msgs action_msgs
+  DEPENDENCIES builtin_interfaces std_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -461,6 +461,7 @@ class DwellSegmenter:
         self._pending_tilt = _Queue()
         self._latest_joint: float | None = None
         self._latest_rate = -math.inf
+        self._rate_spacing = math.inf  # least step between consecutive gyro stamps seen (s)
         self._latest_tilt: float | None = None  # None: no tilt stream seen
         self._tilt_spacing = 0.0  # least step between consecutive tilt stamps seen (s)
         self._dwells: list[Dwell] = []
@@ -573,7 +574,14 @@ class DwellSegmenter:
             ts, rs = ts[keep], rs[keep]
         if ts.size == 0:
             return
-        self._latest_rate = max(self._latest_rate, float(ts[-1]))
+        previous = self._latest_rate
+        if ts.size > 1 or previous > -math.inf:  # the least step seen: for hold_stamp
+            step = float(np.diff(ts).min()) if ts.size > 1 else math.inf
+            if previous > -math.inf and ts[0] > previous:
+                step = min(step, float(ts[0]) - previous)
+            if 0.0 < step < self._rate_spacing:
+                self._rate_spacing = step
+        self._latest_rate = max(previous, float(ts[-1]))
         self._take(ts, (rs,), self._pending_rates, _Segment.offer_rates)
 
     def feed_tilt(self, t: float, roll: float, pitch: float) -> None:
@@ -657,6 +665,19 @@ class DwellSegmenter:
         if segment is None or segment.settled_at is None or self._latest_joint is None:
             return 0.0
         return max(0.0, self._latest_rate - max(self._latest_joint, segment.settled_at))
+
+    def hold_stamp(self, duration: float) -> float | None:
+        """The stamp a joint state must have for the open dwell to hold ``duration`` s once it
+        ends there (the table still until then): the latest gyro stamp plus what the dwell
+        still lacks through it, plus a sample spacing (the dwell counts the samples up to the
+        joint state: the last may lie up to a spacing before it). None while no dwell counts."""
+        segment = self._open_segment()
+        counted = segment.counted_duration() if segment is not None else 0.0
+        if segment is None or segment.settled_at is None or counted <= 0.0:
+            return None
+        held = counted + self.open_dwell_uncovered
+        spacing = self._rate_spacing if math.isfinite(self._rate_spacing) else 0.0
+        return self._latest_rate + max(duration - held, 0.0) + spacing
 
     def snapshot_open_dwell(self) -> Dwell | None:
         """The open segment's dwell as it stands (None when too short); it stays open."""

@@ -8,7 +8,9 @@ limits with a clear message, sends ``move abs``, and watches the polled state un
 angle is within tolerance (success), the controller raises a fault flag, the table stops short,
 the angle stops changing while busy for ``stall_timeout`` s (stall), or the timeout passes; in
 every failure it sends ``stop`` and answers success=false with the reason and the encoder angle
-reached.
+reached. A request with ``hold_until`` keeps the table still until the node's clock reads it:
+the still state polled right before ``move abs`` (where the dwell before the move ends) is then
+stamped at or after it, however early the request came over DDS.
 
 ``turntable/stop`` (std_srvs/Trigger) sends the stage's ``stop`` at once and ends a move in
 progress (its Rotate call answers success=false, "stopped on request"): a cancelled fix does not
@@ -34,7 +36,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from nfs_ros.errors import ConfigError, DeviceError, ProtocolError, TransportError
-from nfs_ros.nodes.convert import joint_state
+from nfs_ros.nodes.convert import joint_state, ns_from_stamp
 from nfs_ros.nodes.diagnostics import ERROR, OK, WARN
 from nfs_ros.nodes.serial_driver import SerialDriverNode, finite, run_node
 from nfs_ros.params.specs import TURNTABLE_PARAMS
@@ -42,6 +44,7 @@ from nfs_ros.protocols import zaber
 from nfs_ros.transport.serial_port import SerialTransport
 
 PROTOCOLS = ("zaber_ascii",)
+HOLD_STEP = 0.05  # s, longest wait of a hold (Rotate.hold_until) before the clock is read again
 
 
 def _warning_text(flag: str) -> str:
@@ -112,6 +115,7 @@ class Turntable(SerialDriverNode):
         self._replies: list[zaber.ZaberReply] = []
         self._state_cond = threading.Condition()
         self._state: TableState | None = None
+        self._state_stamp = 0  # ns, stamp of the latest state taken
         self._poll_thread: threading.Thread | None = None
         self._poll_stop = threading.Event()
         self._poll_wake = threading.Event()  # poll now (a move was sent, or stopping)
@@ -217,54 +221,88 @@ class Turntable(SerialDriverNode):
         Raises:
             DeviceError: no reply within reply_timeout, or the port is down.
         """
+        return self._exchange((words,))[0][0]
+
+    def _exchange(self, commands: Sequence[str]) -> tuple[list[zaber.ZaberReply], int, int]:
+        """Send commands in one write and wait for their replies, in order (the controller
+        answers each before it reads the next); with the node's clock (ns) right before the
+        write and at the last reply, both read under the I/O lock (so the stamps of
+        consecutive exchanges keep their order).
+
+        Raises:
+            DeviceError: a reply missing after reply_timeout, or the port is down.
+        """
         cfg = self.config
         transport = self.transport
         if cfg is None or transport is None:
             raise DeviceError("turntable is not configured")
+        n = len(commands)
         with self._io_lock:
             with self._reply_cond:
                 self._replies.clear()
+            data = b"".join(
+                zaber.format_command(cfg.device, cfg.axis, words, checksum=cfg.checksum)
+                for words in commands
+            )
+            sent = self.get_clock().now().nanoseconds
             try:
-                transport.write(
-                    zaber.format_command(cfg.device, cfg.axis, words, checksum=cfg.checksum)
-                )
+                transport.write(data)
             except (TransportError, ProtocolError) as exc:
-                raise DeviceError(f"cannot send {words!r}: {exc}") from exc
+                raise DeviceError(f"cannot send {' / '.join(commands)!r}: {exc}") from exc
             with self._reply_cond:
-                if not self._reply_cond.wait_for(lambda: bool(self._replies), cfg.reply_timeout):
-                    raise DeviceError(f"no reply to {words!r} within {cfg.reply_timeout} s")
-                return self._replies.pop(0)
+                if not self._reply_cond.wait_for(
+                    lambda: len(self._replies) >= n, cfg.reply_timeout
+                ):
+                    missing = commands[len(self._replies)]
+                    raise DeviceError(f"no reply to {missing!r} within {cfg.reply_timeout} s")
+                replies = self._replies[:n]
+                del self._replies[:n]
+            return replies, sent, self.get_clock().now().nanoseconds
 
     def _poll_once(self) -> None:
+        try:
+            (reply,), _, received = self._exchange(("get pos",))
+        except DeviceError as exc:
+            self._poll_failed(str(exc))
+            return
+        self._take_state(reply, received)
+
+    def _poll_failed(self, why: str) -> None:
+        self.poll_failures += 1
+        self.last_failure = why
+        if self.diagnostics is not None:
+            self.diagnostics.set_state(ERROR, f"controller not answering: {why}")
+
+    def _take_state(self, reply: zaber.ZaberReply, stamp_ns: int) -> None:
+        """A ``get pos`` answer stamped ``stamp_ns``: the state, diagnostics, a joint state. One
+        stamped before the latest taken (the poll thread and a move's still state raced) is
+        stale: dropped, so the joint states go forward in time."""
         cfg = self.config
         assert cfg is not None
         try:
-            reply = self._request("get pos")
             counts = int(reply.data)
-        except (DeviceError, ValueError) as exc:
-            self.poll_failures += 1
-            self.last_failure = str(exc)
-            if self.diagnostics is not None:
-                self.diagnostics.set_state(ERROR, f"controller not answering: {exc}")
+        except ValueError:
+            self._poll_failed(f"get pos answered {reply.data!r}")
             return
         with self._state_cond:
+            if stamp_ns < self._state_stamp:
+                return
+            self._state_stamp = stamp_ns
             seq = self._state.seq + 1 if self._state else 0
-            self._state = TableState(seq, cfg.angle(counts), reply.busy, reply.warning)
+            self._state = state = TableState(seq, cfg.angle(counts), reply.busy, reply.warning)
             self._state_cond.notify_all()
-        self.polls += 1
-        if self.diagnostics is not None:
-            self.diagnostics.tick()
-            text = f"controller warning {reply.warning}: {_warning_text(reply.warning)}"
-            if reply.fault:
-                self.diagnostics.set_state(ERROR, text)
-            elif reply.warning != "--":
-                self.diagnostics.set_state(WARN, text)
-            else:
-                self.diagnostics.set_state(OK, "busy" if reply.busy else "idle")
-        if self.active and self._pub is not None:
-            self._pub.publish(
-                joint_state(cfg.joint_name, self._state.angle, self.get_clock().now().nanoseconds)
-            )
+            self.polls += 1
+            if self.diagnostics is not None:
+                self.diagnostics.tick()
+                text = f"controller warning {reply.warning}: {_warning_text(reply.warning)}"
+                if reply.fault:
+                    self.diagnostics.set_state(ERROR, text)
+                elif reply.warning != "--":
+                    self.diagnostics.set_state(WARN, text)
+                else:
+                    self.diagnostics.set_state(OK, "busy" if reply.busy else "idle")
+            if self.active and self._pub is not None:  # in the lock: published in stamp order
+                self._pub.publish(joint_state(cfg.joint_name, state.angle, stamp_ns))
 
     def _poll_loop(self) -> None:
         cfg = self.config
@@ -315,11 +353,20 @@ class Turntable(SerialDriverNode):
         timeout = req.timeout if req.timeout > 0 else cfg.default_timeout
         self.moves += 1
         self._stop_requested.clear()
-        self._poll_once()  # the table still, as late as can be: the dwell before the move ends
+        held = self._hold(ns_from_stamp(req.hold_until), timeout)
+        if held:
+            return self._fail(resp, held)
+        # The table still, as late as can be (the dwell before the move ends there): `get pos`
+        # and `move abs` in one write. The controller answers the first before it starts the
+        # move, so the answer holds at the write: stamped there, and the move loses no round
+        # trip to it.
         try:
-            reply = self._request(f"move abs {cfg.counts(target)}")
+            (still, reply), sent, _ = self._exchange(
+                ("get pos", f"move abs {cfg.counts(target)}")
+            )
         except DeviceError as exc:
             return self._fail(resp, str(exc))
+        self._take_state(still, sent)
         if reply.rejected:
             return self._fail(resp, f"controller rejected the move: {reply.data}")
         # while the table moves, poll fast: the last state seen still ends the dwell before the
@@ -331,6 +378,21 @@ class Turntable(SerialDriverNode):
             return self._watch_move(resp, target, timeout)
         finally:
             self._moving.clear()
+
+    def _hold(self, until_ns: int, timeout: float) -> str:
+        """Keep the table still until the node's clock reads ``until_ns`` (0: no hold), so the
+        poll that follows (the dwell's end) is stamped at or after it; '' or why not."""
+        if until_ns <= 0:
+            return ""
+        clock = self.get_clock()
+        ahead = (until_ns - clock.now().nanoseconds) * 1e-9
+        if ahead > timeout:
+            return f"hold_until is {ahead:.3f} s ahead, beyond the move's timeout {timeout:.2f} s"
+        while (left := (until_ns - clock.now().nanoseconds) * 1e-9) > 0.0:
+            # in short waits: the clock may be ROS time, and a stop ends the hold at once
+            if self._stop_requested.wait(min(left, HOLD_STEP)):
+                return "stopped on request (turntable/stop) before the move"
+        return ""
 
     def _watch_move(self, resp: Any, target: float, timeout: float) -> Any:
         cfg = self.config

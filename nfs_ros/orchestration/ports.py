@@ -54,12 +54,18 @@ class TurntablePort(Protocol):
         ...
 
     async def rotate_to(
-        self, angle: float, timeout: float, abort: Callable[[], str] | None = None
+        self,
+        angle: float,
+        timeout: float,
+        abort: Callable[[], str] | None = None,
+        hold_until: float | None = None,
     ) -> float:
         """Move to ``angle`` (rad, absolute); the encoder angle reached.
 
         ``abort`` is asked while the table moves: a reason ('' = go on) stops the stage at
-        once (its stop command) and ends the move with that reason.
+        once (its stop command) and ends the move with that reason. ``hold_until`` (s, a stamp
+        on the streams' clock): the table stays still until then, and its last still joint
+        state before the move is stamped at or after it (the dwell before the move ends there).
 
         Raises:
             FixAbortedError: the move failed, was aborted, or did not answer within

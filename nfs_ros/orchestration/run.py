@@ -98,9 +98,8 @@ class FixRun:
         self.max_tilt = 0.0
         self.started = time.monotonic()
         self.stop_reason = ""  # what ended the measuring (core.demand.STOP_*), once it ended
-        # the least latency seen from "dwell long enough" to the move (orchestration.sequence)
-        self.move_lead = 0.0
-        self.move_latency_pending: tuple[int, float] | None = None
+        #: stamp where the dwell before the next move holds its plan (Rotate hold_until)
+        self.hold_until: float | None = None
         # joint states kept from the segmenter and the bag while a stop is confirmed (None: fed
         # at once): (stamp, angle, the message to record as (topic, data, log_time_ns) or None)
         self.held_joints: list[tuple[float, float, tuple[str, bytes, int] | None]] | None = None

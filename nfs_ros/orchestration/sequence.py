@@ -55,8 +55,12 @@ WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request wai
 NAVSAT_GRACE = 3.0
 HOME_TOLERANCE = 1e-9  # rad: already home, no move
 FRESH_JOINT_WAIT = 1.0  # s at most for fresh joint states before believing the table is home
-MAX_MOVE_LEAD = 0.5  # s: a longer "latency" to a move is not one (a stall): not learnt
-MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a dwell holds before it may end early (demand, lead)
+#: s of samples before a dwell followed by a move holds its plan at which the move is asked
+#: for, with the stamp where it holds it (Rotate hold_until): the request's way through the
+#: executors and DDS (15-30 ms here, more on a loaded host) is then spent while the table still
+#: measures. A request that arrives late moves at once: the dwell is only longer.
+HOLD_AHEAD = 0.2
+MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a dwell holds before a fix on demand may end it
 
 
 class Log(Protocol):
@@ -99,9 +103,6 @@ class FixSequence:
         self.status = status
         self.log = log
         self.clock = clock
-        # the least move latency learnt by earlier fixes (a property of the turntable link):
-        # a new fix starts from it, so its first dwell too ends on time
-        self.move_lead = 0.0
 
     async def run(
         self,
@@ -119,8 +120,6 @@ class FixSequence:
         """
         config, request = run.config, run.request
         vehicle: VehicleFix | None = None
-        if run.move_lead == 0.0:
-            run.move_lead = self.move_lead
         try:
             if config.passive:
                 vehicle = await self.observe(run, cancelled)
@@ -138,7 +137,6 @@ class FixSequence:
             message, success, vehicle = str(exc), False, None
         finally:
             finish()
-            self.move_lead = run.move_lead
         home_error = "" if config.passive else await self.go_home(config.rotate_timeout)
         if success:
             self.status.report(Phase.DONE, progress=1.0, scheme=request.scheme)
@@ -457,6 +455,8 @@ class FixSequence:
             report(Phase.ROTATING)
         with run.lock:  # the dwell under way, once the segmenter sees it at the angle reached
             run.measuring_from = None
+        with run.lock:  # where the dwell before this move holds its plan
+            hold, run.hold_until = run.hold_until, None
         if stay and here is not None:
             reached = here  # already there (the first position, usually): no move, no settling
             await self.streams.tick()
@@ -465,27 +465,24 @@ class FixSequence:
                 position.angle,
                 config.rotate_timeout,
                 lambda: "cancelled" if cancelled() else over_time(run),
+                hold,
             )
         if not extend:  # wait for the segmenter to see the stationary segment at the angle reached
             report(Phase.SETTLING)
         reason = ""
-        # A planned dwell followed by a move ends early by the least latency seen so far from
-        # "long enough" to the table moving (the dwell goes on until the move shows): it still
-        # holds its planned time, and the fix its honest length, with less idle measuring.
+        # A planned dwell followed by a move asks for the move HOLD_AHEAD s of samples before it
+        # holds its plan, with the stamp where it holds it (run.hold_until, for the next move):
+        # the turntable keeps the table still until then and ends the dwell there, so the dwell
+        # holds its plan to a poll's round trip, however long the request takes to get there.
         anticipate = not last and until is None
-        least = config.min_dwell + MIN_DWELL_MARGIN
         while True:
             check_run(run, cancelled, self.streams)
             with run.lock:
-                _learn_move_latency(run)  # the last move's, once its dwell closed
-                # never below min_dwell + margin: a short (quadrant) dwell would end before it
-                # began when the least latency seen is longer than a later one
-                lead = min(run.move_lead, max(0.0, position.dwell - least)) if anticipate else 0.0
                 angle = run.segmenter.open_angle
                 start = run.segmenter.open_dwell_start
                 measured = run.segmenter.open_dwell_duration
-                # a dwell left for a move ends on the gyro samples received, not on the ones a
-                # joint state covered yet: the table stands still until we move it
+                # a dwell left for a move is judged on the gyro samples received, not on the
+                # ones a joint state covered yet: the table stands still until we move it
                 ahead = run.segmenter.open_dwell_uncovered if anticipate else 0.0
                 at_target = angle is not None and abs(angle - reached) <= 10 * tolerance
                 if at_target and start is not None and run.measuring_from is None:
@@ -496,27 +493,26 @@ class FixSequence:
                     run.segmenter.open_disturbances if run.measuring_from is not None else []
                 )
             check_disturbances(config, disturbed, reached, position.dwell)
-            if run.measuring_from is not None and measured > 0.0:
+            counting = run.measuring_from is not None and measured > 0.0
+            if counting:
                 phase = Phase.DISTURBED if disturbed else Phase.MEASURING
                 report(phase, min(measured, position.dwell))
                 reason = until() if until is not None else ""
-            reached_plan = measured + ahead >= position.dwell - lead
-            if reason or (run.measuring_from is not None and reached_plan):
+            left = position.dwell - measured - ahead  # s of samples until it holds its plan
+            if before_end is not None and counting and left <= PLAN_AHEAD:
+                before_end()
+                before_end = None
+            early = HOLD_AHEAD if anticipate else 0.0
+            if reason or (counting and left <= early):
                 break
-            # the samples that complete the dwell are due in (dwell - lead - measured) s: look
-            # then, not up to a tick later (each tick late is a tick of idle measuring)
-            due = position.dwell - lead - measured - ahead
-            counting = run.measuring_from is not None
-            if before_end is not None and counting and measured > 0.0:
-                if due <= PLAN_AHEAD:
-                    before_end()
-                    before_end = None
-                else:
-                    due -= PLAN_AHEAD
-            await self.streams.tick(max(due, LOOK_STEP) if counting else None)
-        if not last and not reason:
-            with run.lock:  # which dwell closes when the table moves, and how long it was here
-                run.move_latency_pending = (len(run.segmenter.dwells), measured + ahead)
+            # the samples that end the wait are due in (left - early) s: look then, not up to a
+            # tick later (each tick late is a tick of idle measuring)
+            due = left - early if before_end is None else min(left - early, left - PLAN_AHEAD)
+            waiting = run.measuring_from is not None
+            await self.streams.tick(max(due, LOOK_STEP) if waiting else None)
+        if anticipate and not reason:
+            with run.lock:
+                run.hold_until = run.segmenter.hold_stamp(position.dwell)
         if last:
             # The last dwell ends here: nothing stamped later is recorded, so the bag's last
             # stationary segment ends where the live one does (nfs_ros/core/segmenter.py).
@@ -545,7 +541,9 @@ class FixSequence:
                 detail = f" ({'; '.join(skipped)})" if skipped else ""
                 raise FixAbortedError(f"expected {expected} dwells, found {len(dwells)}{detail}")
             check_run(run, never, None)
-            await self.streams.tick()
+            # what is missing arrives in the intake's next batches: look then, not a tick
+            # (100 ms) later, the answer's wait for the 5 Hz tilt stream was up to two ticks
+            await self.streams.tick(LOOK_STEP)
 
     def _plan_fine_stage(self, run: FixRun, coarse_count: int) -> list[PlannedPosition]:
         """Adaptive: where the fine positions go, from the coarse dwells so far.
@@ -625,10 +623,12 @@ class FixSequence:
 
     # -- the turntable --------------------------------------------------------------------------
 
-    async def _rotate_to(self, angle: float, timeout: float, abort: Callable[[], str]) -> float:
+    async def _rotate_to(
+        self, angle: float, timeout: float, abort: Callable[[], str], hold: float | None
+    ) -> float:
         if not self.turntable.available():
             raise FixAbortedError("turntable/rotate service not available")
-        return await self.turntable.rotate_to(angle, timeout, abort)
+        return await self.turntable.rotate_to(angle, timeout, abort, hold)
 
     async def go_home(self, timeout: float) -> str:
         """Back to θ = 0 at the end of every run; returns a problem, or ''."""
@@ -651,20 +651,6 @@ class FixSequence:
             self.log.error(f"return home failed: {exc}")
             return f"return home failed: {exc}"
         return ""
-
-
-def _learn_move_latency(run: FixRun) -> None:
-    """Once the dwell left for a move is closed: its length beyond what it held when the move
-    was decided is the latency to the move; ``run.move_lead`` is the least seen (call under
-    ``run.lock``)."""
-    pending = run.move_latency_pending
-    dwells = run.segmenter.dwells
-    if pending is None or len(dwells) <= pending[0]:
-        return
-    run.move_latency_pending = None
-    latency = dwells[pending[0]].duration - pending[1]
-    if 0.0 <= latency <= MAX_MOVE_LEAD:
-        run.move_lead = latency if run.move_lead == 0.0 else min(run.move_lead, latency)
 
 
 def _plan_progress(done: float, total: float, extra: float) -> float:

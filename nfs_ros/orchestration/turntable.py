@@ -22,6 +22,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from nfs_ros.errors import FixAbortedError
+from nfs_ros.nodes.convert import stamp_from_ns
 
 # s, how often the sequence looks at its state. Each tick is a round of the node's executor (its
 # wait set rebuilt over some 40 entities, ~1 ms of Python): 20 Hz cost 2-3 % of a core. A move's
@@ -124,11 +125,16 @@ class RotateClient:
         return self._angle()
 
     async def rotate_to(
-        self, angle: float, timeout: float, abort: Callable[[], str] | None = None
+        self,
+        angle: float,
+        timeout: float,
+        abort: Callable[[], str] | None = None,
+        hold_until: float | None = None,
     ) -> float:
-        future = self._client.call_async(
-            Rotate.Request(angle=angle, relative=False, timeout=timeout)
-        )
+        request = Rotate.Request(angle=angle, relative=False, timeout=timeout)
+        if hold_until is not None:
+            request.hold_until = stamp_from_ns(round(hold_until * 1e9))
+        future = self._client.call_async(request)
         future.add_done_callback(lambda _answer: self._ticker.wake())
         limit = timeout + ANSWER_MARGIN
         deadline = time.monotonic() + limit

@@ -20,8 +20,9 @@ from nfs_interfaces.srv import Rotate
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
 
-from nfs_ros.nodes.convert import tilt_from_imu
+from nfs_ros.nodes.convert import stamp_from_ns, tilt_from_imu
 from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
 from nfs_ros.nodes.turntable import Turntable
 from nfs_ros.sim.rig import SimRig
@@ -46,10 +47,17 @@ def _params(port: str, **kw: Any) -> list[Parameter]:
 
 
 def _call(
-    probe: Node, client: Any, angle: float, *, relative: bool = False, timeout: float = 0.0
+    probe: Node,
+    client: Any,
+    angle: float,
+    *,
+    relative: bool = False,
+    timeout: float = 0.0,
+    hold_until: float = 0.0,
 ) -> Any:
     assert client.wait_for_service(timeout_sec=5.0)
     req = Rotate.Request(angle=angle, relative=relative, timeout=timeout)
+    req.hold_until = stamp_from_ns(round(hold_until * 1e9))
     future = client.call_async(req)
     wait = timeout if math.isfinite(timeout) and timeout > 0 else 30.0
     assert wait_until(future.done, timeout=wait + 10.0)
@@ -112,6 +120,51 @@ def test_rotate_refuses_bad_requests(
     resp = _call(probe, client, angle, relative=relative, timeout=timeout)
     assert not resp.success and reason in resp.message
     assert resp.angle == pytest.approx(0.0, abs=1e-3)
+
+
+def _joint_states(joints: Collector) -> list[tuple[float, float]]:
+    return [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[0])
+            for m in list(joints.messages)]  # fmt: skip
+
+
+def test_a_move_held_until_a_stamp_starts_after_a_still_state_stamped_there(
+    table: tuple[Turntable, Node, Any],
+) -> None:
+    """Rotate.hold_until: the table stays still until the node's clock reads it; the still
+    state polled right before the move (where a dwell before the move ends) is stamped at or
+    after it, however early the request came."""
+    _, probe, client = table
+    joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
+    assert joints.wait_for(lambda m: len(m) >= 2)
+    hold = probe.get_clock().now().nanoseconds * 1e-9 + 0.5
+    resp = _call(probe, client, math.radians(30.0), hold_until=hold)
+    assert resp.success, resp.message
+    assert joints.wait_for(lambda m: abs(m[-1].position[0] - math.radians(30.0)) < 1e-3)
+    states = _joint_states(joints)
+    first_moving = min(t for t, p in states if abs(p) > 1e-6)
+    last_still = max(t for t, p in states if abs(p) <= 1e-6 and t < first_moving)
+    assert hold <= last_still < first_moving, (hold, last_still, first_moving)
+
+
+def test_a_held_move_is_stopped_before_it_starts_and_a_hold_beyond_the_timeout_refused(
+    table: tuple[Turntable, Node, Any],
+) -> None:
+    _, probe, client = table
+    stop = probe.create_client(Trigger, "turntable/stop")
+    assert stop.wait_for_service(timeout_sec=5.0)
+    now = probe.get_clock().now().nanoseconds * 1e-9
+    resp = _call(probe, client, math.radians(30.0), timeout=1.0, hold_until=now + 5.0)
+    assert not resp.success and "beyond the move's timeout" in resp.message
+    assert client.wait_for_service(timeout_sec=5.0)
+    request = Rotate.Request(angle=math.radians(30.0))
+    request.hold_until = stamp_from_ns(probe.get_clock().now().nanoseconds + 20 * 10**9)
+    future = client.call_async(request)  # held 20 s: a stop must end it at once
+    time.sleep(0.3)
+    stopped = stop.call_async(Trigger.Request())
+    assert wait_until(lambda: future.done() and stopped.done(), timeout=10.0)
+    resp = future.result()
+    assert not resp.success and "before the move" in resp.message, resp.message
+    assert resp.angle == pytest.approx(0.0, abs=1e-6)  # it never moved
 
 
 def test_stalled_table_answers_false_with_the_reason_within_the_timeout(

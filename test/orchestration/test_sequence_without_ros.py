@@ -22,7 +22,13 @@ from nfs_ros.errors import ConfigError
 from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
-from nfs_ros.orchestration.sequence import LOOK_STEP, PLAN_AHEAD, FixOutcome, FixSequence
+from nfs_ros.orchestration.sequence import (
+    HOLD_AHEAD,
+    LOOK_STEP,
+    PLAN_AHEAD,
+    FixOutcome,
+    FixSequence,
+)
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -42,6 +48,7 @@ class Rig:
         self.theta = 0.0
         self.run: FixRun | None = None
         self.moves: list[float] = []
+        self.holds: list[float | None] = []  # each move's hold_until
         self.move_delay = 0.0  # s from rotate_to to the table moving
         self.phases: list[Phase] = []
         self.bumps: list[tuple[float, float, float]] = []  # (from, to, rad/s) on the rig clock
@@ -56,11 +63,17 @@ class Rig:
     def angle(self) -> float | None:
         return self.theta
 
-    async def rotate_to(self, angle: float, timeout: float, abort: object = None) -> float:
+    async def rotate_to(
+        self, angle: float, timeout: float, abort: object = None, hold_until: float | None = None
+    ) -> float:
         self.moves.append(angle)
-        for _ in range(round(self.move_delay / TICK)):  # the command's way to the motor
+        self.holds.append(hold_until)
+        for _ in range(round(self.move_delay / TICK)):  # the command's way to the turntable
             self.advance(TICK)
             await asyncio.sleep(0)
+        if hold_until is not None and hold_until > self.t:  # it keeps the table still until then
+            self.advance(math.ceil((hold_until - self.t) * GYRO_HZ - 1e-6) / GYRO_HZ)
+        self.last_still()
         start = self.theta
         steps = int(MOVE_TIME / TICK)
         for k in range(1, steps + 1):
@@ -97,10 +110,7 @@ class Rig:
         """Samples of ``span`` s at the current angle into the run, as the streams would."""
         n = round(span * GYRO_HZ)
         t = self.t + np.arange(1, n + 1) / GYRO_HZ
-        truth = EARTH_RATE * math.cos(self.latitude) * math.cos(self.azimuth - self.theta)
-        rate = truth + self.sigma * self.rng.standard_normal(n)
-        for start, end, extra in self.bumps:
-            rate = rate + np.where((t >= start) & (t < end), extra, 0.0)
+        rate = self._rates(t)
         self.t = float(t[-1])
         now = time.monotonic()
         for name, count in (("gyro", n), ("tilt", 1), ("joint", 1)):
@@ -112,11 +122,26 @@ class Rig:
             for stamp in self.joint_stamps(self.t - span, self.t):
                 run.on_joint(stamp, self.theta)
             run.on_rates(t, rate, np.full(n, self.sigma**2))
-            run.on_tilt(self.t, self.tilt_step[1] if self.t >= self.tilt_step[0] else 0.0, 0.0)
+            tilted = self.t >= self.tilt_step[0]
+            self.deliver_tilt(run, self.t, self.tilt_step[1] if tilted else 0.0)
+
+    def deliver_tilt(self, run: FixRun, t: float, roll: float) -> None:
+        """A tilt sample into the run (under its lock), as the intake would."""
+        run.on_tilt(t, roll, 0.0)
+
+    def _rates(self, t: np.ndarray) -> np.ndarray:
+        truth = EARTH_RATE * math.cos(self.latitude) * math.cos(self.azimuth - self.theta)
+        rate = truth + self.sigma * self.rng.standard_normal(t.size)
+        for start, end, extra in self.bumps:
+            rate = rate + np.where((t >= start) & (t < end), extra, 0.0)
+        return np.asarray(rate)
 
     def joint_stamps(self, start: float, end: float) -> list[float]:
         """The turntable's joint states over a span of samples: both its ends."""
         return [start, end]
+
+    def last_still(self) -> None:
+        """The driver's poll right before ``move abs`` (the joint states cover it here)."""
 
 
 LATITUDE = math.radians(40.0)
@@ -135,6 +160,15 @@ def planned_fix(
     run = FixRun(config, validate_request("", 0.0, True, LATITUDE, config, None))
     rig.run = run
     return rig, run
+
+
+def run_fix(rig: Rig, run: FixRun) -> FixOutcome:
+    """The fix of ``run`` over ``rig`` to its outcome, which must be a success."""
+    outcome = asyncio.run(
+        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
+    )
+    assert outcome.success, outcome.message
+    return outcome
 
 
 def test_a_four_position_fix_runs_without_ros() -> None:
@@ -215,26 +249,56 @@ def test_an_adaptive_pair_misplaced_by_the_gyro_bias_is_logged_and_the_fix_holds
     assert bool(said) == (bias_deg_per_h > 0.0), rig._log
 
 
-def test_dwells_end_early_by_the_latency_to_the_move_and_still_hold_their_plan() -> None:
-    config = OrchestratorConfig.from_mapping(
-        {"scheme": "four_position", "dwell_time": 3.0, "settle_time": 0.2, "record": False}
-    )
-    latitude = math.radians(40.0)
-    rig = Rig(azimuth=math.radians(123.4), latitude=latitude, arw_deg_per_sqrt_h=0.012)
-    rig.move_delay = 0.3
-    sequence = FixSequence(rig, rig, rig, rig)
-    runs = []
-    for _ in range(2):  # the second fix starts from what the first learnt
-        run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
-        rig.run = run
-        outcome = asyncio.run(sequence.run(run, publish=lambda _: None, finish=lambda: None))
-        assert outcome.success, outcome.message
-        runs.append([d.duration for d in run.segmenter.dwells])
-        assert run.move_lead == pytest.approx(0.3, abs=2 * TICK)  # learnt at the first move
-    assert runs[0][0] == pytest.approx(3.0 + 0.3, abs=2 * TICK)  # nothing learnt yet
-    for d in runs[0][1:] + runs[1]:
-        # the plan held, without the idle 0.3 s, and looked at when due rather than a tick late
-        assert 3.0 <= d <= 3.0 + LOOK_STEP + 1.0 / GYRO_HZ, d
+def test_a_dwell_before_a_move_ends_where_the_turntable_holds_it_whatever_the_latency() -> None:
+    """The move is asked for HOLD_AHEAD before the dwell holds its plan, with the stamp where it
+    does (hold_until); the turntable keeps the table still until then. So every dwell holds its
+    plan to a sample, the first one of a node's first fix too (the old code learnt the least
+    latency at a first move: that dwell ran 0.3 s long), and a slow command costs no dwell."""
+    for delay in (0.1, 0.3):  # the command's way to the turntable, shorter and longer than ahead
+        rig, run = planned_fix("four_position", 3.0)
+        rig.move_delay = delay
+        run_fix(rig, run)
+        durations = [d.duration for d in run.segmenter.dwells]
+        assert len(durations) == 4
+        holds = rig.holds[:3]  # the moves that end a dwell (not the one home)
+        assert all(h is not None for h in holds), rig.holds
+        # asked for within a tick (the rig's look) of HOLD_AHEAD: a longer way arrives late
+        late = delay - HOLD_AHEAD + TICK if delay > HOLD_AHEAD - TICK else 0.0
+        for d in durations[:3]:
+            assert 3.0 <= d <= 3.0 + late + 2.0 / GYRO_HZ, (delay, durations)
+        assert rig.holds[3] is None  # home: nothing to hold
+
+
+class LateTiltRig(Rig):
+    """The tilt samples arrive ``lag`` s of rig time late (a slow inclinometer link); the
+    ``within`` of every look taken while the last dwell waits for them is kept."""
+
+    lag = 0.3
+
+    def __init__(self, *args: float, **kwargs: float) -> None:
+        super().__init__(*args, **kwargs)
+        self.in_flight: list[tuple[float, float]] = []
+        self.final_looks: list[float | None] = []
+
+    async def tick(self, within: float | None = None) -> None:
+        if self.run is not None and self.run.segmenter.waiting_segments:
+            self.final_looks.append(within)
+        await super().tick(within)
+
+    def deliver_tilt(self, run: FixRun, t: float, roll: float) -> None:
+        self.in_flight.append((t, roll))
+        while self.in_flight and self.in_flight[0][0] <= t - self.lag:
+            run.on_tilt(*self.in_flight.pop(0), 0.0)
+
+
+def test_the_answer_looks_for_the_last_samples_in_flight_at_the_intake_pace() -> None:
+    rig, run = planned_fix("two_position", 2.0, LateTiltRig)
+    assert isinstance(rig, LateTiltRig)
+    run_fix(rig, run)
+    # the last dwell waited for its tilt: every look then came within the intake's batches
+    # (a plain tick is 100 ms: the answer waited up to two of them for a 5 Hz tilt report)
+    assert rig.final_looks, "the last dwell never waited for its tilt"
+    assert all(w is not None and w <= LOOK_STEP for w in rig.final_looks), rig.final_looks
 
 
 def test_the_adaptive_fine_stage_is_planned_before_the_last_coarse_dwell_ends(
@@ -250,10 +314,7 @@ def test_the_adaptive_fine_stage_is_planned_before_the_last_coarse_dwell_ends(
         return plan_fine(self, run, coarse_count)
 
     monkeypatch.setattr(FixSequence, "_plan_fine_stage", spy)
-    outcome = asyncio.run(
-        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
-    )
-    assert outcome.success, outcome.message
+    run_fix(rig, run)
     ((done, open_for),) = planned_at
     coarse = 12.0 / 4
     assert done == 1  # during the second coarse dwell, PLAN_AHEAD before its end
@@ -268,11 +329,10 @@ class SlowJointRig(Rig):
 
     joint_period = 0.25
 
-    async def rotate_to(self, angle: float, timeout: float, abort: object = None) -> float:
+    def last_still(self) -> None:
         if self.run is not None:
             with self.run.lock:
                 self.run.on_joint(self.t, self.theta)
-        return await super().rotate_to(angle, timeout, abort)
 
     def joint_stamps(self, start: float, end: float) -> list[float]:
         first, last = math.ceil(start / self.joint_period), math.floor(end / self.joint_period)
@@ -282,10 +342,7 @@ class SlowJointRig(Rig):
 def test_a_dwell_left_for_a_move_ends_on_the_gyro_samples_not_the_slower_joint_states() -> None:
     rig, run = planned_fix("four_position", 3.0, SlowJointRig)
     assert isinstance(rig, SlowJointRig)
-    outcome = asyncio.run(
-        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
-    )
-    assert outcome.success, outcome.message
+    run_fix(rig, run)
     durations = [d.duration for d in run.segmenter.dwells]
     assert len(durations) == 4
     # the dwells before a move: each its plan and at most a look later, though the joint
@@ -301,9 +358,11 @@ class SlowFirstMoveRig(Rig):
 
     first_delay = 0.4
 
-    async def rotate_to(self, angle: float, timeout: float, abort: object = None) -> float:
+    async def rotate_to(
+        self, angle: float, timeout: float, abort: object = None, hold_until: float | None = None
+    ) -> float:
         self.move_delay = self.first_delay if not self.moves else 0.05
-        return await super().rotate_to(angle, timeout, abort)
+        return await super().rotate_to(angle, timeout, abort, hold_until)
 
 
 def test_a_short_quadrant_dwell_is_not_cut_by_a_long_first_latency() -> None:
@@ -316,14 +375,13 @@ def test_a_short_quadrant_dwell_is_not_cut_by_a_long_first_latency() -> None:
     rig = SlowFirstMoveRig(math.radians(123.4), latitude, arw_deg_per_sqrt_h=0.012)
     run = FixRun(config, validate_request("", 0.0, True, latitude, config, None))
     rig.run = run
-    outcome = asyncio.run(
-        FixSequence(rig, rig, rig, rig).run(run, publish=lambda _: None, finish=lambda: None)
-    )
-    assert outcome.success, outcome.message
+    run_fix(rig, run)
     assert [round(math.degrees(a)) % 360 for a in rig.moves][:2] == [90, 180]
-    assert run.segmenter.dwells[0].duration == pytest.approx(2.0 + 0.4, abs=2 * TICK)  # learnt
+    # the first request arrived after its hold: that dwell ran long by the difference
+    first = run.segmenter.dwells[0].duration
+    assert first == pytest.approx(2.0 + 0.4 - HOLD_AHEAD, abs=2 * TICK)
     quadrant = [d for d in run.segmenter.dwells if abs(d.angle - math.pi / 2) < 0.01]
-    assert len(quadrant) == 1 and quadrant[0].duration >= 0.5
+    assert len(quadrant) == 1 and 0.5 <= quadrant[0].duration <= 0.5 + 2.0 / GYRO_HZ
 
 
 def bumped_fix(retries: int) -> tuple[Rig, FixRun, FixOutcome, list[VehicleFix]]:
