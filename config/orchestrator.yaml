@@ -69,6 +69,8 @@
       rate_random_walk_deg_per_h_per_sqrt_h: 0.0
       # 1-sigma linear bias drift over a fix (e.g. thermal), deg/h per hour (range 0 to 100)
       drift_rate_sigma_deg_per_h_per_h: 0.0
+      # 1-sigma constant (turn-on) gyro bias, deg/h: every fix solves it; the adaptive scheme takes it as zero to place its pair after two coarse stops where 2 sigma of it moves the pair by < 15 deg, else it makes three (range 0 to 1000)
+      bias_sigma_deg_per_h: 0.5
       # 1-sigma scale-factor error, ppm (range 0 to 100000)
       scale_factor_error_ppm: 100.0
       # expected gyro sample rate (0: not checked); below 90 % fails the fix (range 0 to 100000)

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from nfs_ros.core import estimators
 from nfs_ros.core.config import PARAM_SPECS, OrchestratorConfig
-from nfs_ros.core.schemes import plan, plan_adaptive_fine, planned_stops
+from nfs_ros.core.schemes import adaptive_coarse_positions, plan, plan_adaptive_fine, planned_stops
 from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.core.types import SCHEMES, Dwell, Fix
 from nfs_ros.core.units import (
@@ -233,7 +233,10 @@ def simulate_cell(
     r = runs
     run, lat_used, zero = simulated_runs(setting, gamma, phi, r, rng, rate_hz=rate_hz, tilts=tilts)
     d = dwell if dwell is not None else dwell_time_for(scheme)
-    fixes = run.visit_plan(plan(scheme, d, positions=MULTI_POSITIONS), settle=SETTLE)
+    # the adaptive coarse stops as the orchestrator chooses them at this latitude
+    stops = adaptive_coarse_positions(phi, cfg.error_model().bias_sigma)
+    schedule = plan(scheme, d, positions=MULTI_POSITIONS, coarse_positions=stops)
+    fixes = run.visit_plan(schedule, settle=SETTLE)
     if scheme == "adaptive":
         coarse = estimators.coarse_azimuth_many(
             fixes, latitude=[float(x) for x in lat_used], errors=cfg.error_model()

@@ -55,7 +55,7 @@ PREDICTED_SCHEMES = (
     "multi_position",
     "adaptive",
 )
-ADAPTIVE_FINE_FRACTION = 0.75  # share of the total time the adaptive scheme spends east–west
+ADAPTIVE_FINE_FRACTION = 0.8  # the adaptive scheme's time east–west: 2 of 2.5 dwell_time
 MULTI_POSITIONS = 8
 
 

@@ -62,6 +62,15 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         0.0,
         100.0,
     ),
+    ParamSpec(
+        "gyro.bias_sigma_deg_per_h",
+        0.5,
+        "1-sigma constant (turn-on) gyro bias, deg/h: every fix solves it; the adaptive scheme "
+        "takes it as zero to place its pair after two coarse stops where 2 sigma of it moves "
+        "the pair by < 15 deg, else it makes three",
+        0.0,
+        1000.0,
+    ),
     ParamSpec("gyro.scale_factor_error_ppm", 100.0, "1-sigma scale-factor error, ppm", 0.0, 1e5),
     ParamSpec(
         "tilt.sigma_deg",
@@ -275,6 +284,7 @@ class OrchestratorConfig:
     bias_instability_deg_per_h: float
     rate_random_walk_deg_per_h_per_sqrt_h: float
     drift_rate_sigma_deg_per_h_per_h: float
+    bias_sigma_deg_per_h: float
     scale_factor_error_ppm: float
     tilt_sigma_deg: float
     tilt_bias_sigma_deg: float
@@ -351,6 +361,7 @@ class OrchestratorConfig:
             tilt_misalignment_deg=self.tilt_misalignment_deg,
             zero_sigma_deg=self.zero_sigma_deg,
             drift_rate_sigma_deg_per_h_per_h=self.drift_rate_sigma_deg_per_h_per_h,
+            bias_sigma_deg_per_h=self.bias_sigma_deg_per_h,
         )
 
     @property

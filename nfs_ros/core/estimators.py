@@ -546,23 +546,32 @@ def solve_batch(scheme: str, b: BatchInput, errors: ErrorModel) -> BatchResult:
     )
 
 
-def coarse_azimuth_batch(b: BatchInput, errors: ErrorModel) -> Array:
-    """Per fix, the heading (rad) its dwells give with the gyro bias taken as zero: the adaptive
-    scheme's coarse stage (two stops, 0° and 90°) places its east-west pair with it.
+def coarse_azimuth_batch(b: BatchInput, errors: ErrorModel, *, bias_free: bool = False) -> Array:
+    """Per fix, the heading (rad) that places the adaptive scheme's east-west pair: with the gyro
+    bias taken as zero (two coarse stops, 0° and 90°), or solved (``bias_free``: three, 0°, 90°
+    and 180°, where schemes.adaptive_coarse_positions finds the bias too large to ignore).
 
     Two positions cannot separate the heading from the bias with the Earth rate's magnitude
-    known: RSS(γ) with the bias free vanishes at two headings. With the bias at zero the
-    minimum is unique (the Earth-rate circle's point nearest the two rates); a constant bias b
-    moves it by up to asin(√2·b/Ω_h) (3.8° for 0.5 °/h at 45°). Only the placement uses it:
-    the fix solves the bias and the heading from every dwell, so its σ stays honest and a
-    misplaced pair only costs information (σ ∝ 1/cos of the misplacement).
+    known: RSS(γ) with the bias free vanishes at two headings. With the bias at zero the global
+    minimum is the Earth-rate circle's point nearest the two rates; a constant bias b moves it
+    by about asin(√2·b/Ω_h) for equal dwells (3.8° for 0.5 °/h at 45°; no bound once √2·b ≥
+    Ω_h). Only the placement uses it: the fix solves the bias and the heading from every dwell,
+    so its σ stays honest. A misplaced pair costs information: σ up to 1/cos of the misplacement
+    while that is small; far off (b comparable with Ω_h), only the short coarse dwells tell the
+    pair's mirror apart and the fix can be many times worse (flagged nonlinear): the reason for
+    the third stop.
     """
     g = _gyro_model(b, errors)
-    return wrap_2pi(_minima(_quadratic_form(b.rate, g.a, g.b, g.c, g.gyro_inv))[0])
+    weights = g.gyro_inv
+    if bias_free:
+        x_bias = _nuisance(b.t_start, np.zeros(b.theta.shape[0], dtype=bool))[:, :, :1]
+        weights = _projector(g.gyro_inv, x_bias)
+    return wrap_2pi(_minima(_quadratic_form(b.rate, g.a, g.b, g.c, weights))[0])
 
 
 def coarse_azimuth(dwells: Sequence[Dwell], *, latitude: float, errors: ErrorModel) -> float:
-    """The heading of ``dwells`` with the gyro bias taken as zero (:func:`coarse_azimuth_batch`).
+    """The heading of the adaptive coarse dwells (:func:`coarse_azimuth_batch`): the bias
+    solved when they stand at three or more angles, else taken as zero.
 
     Raises:
         EstimationError: no dwells, non-finite data, unusable latitude, all dwells at one angle.
@@ -570,9 +579,10 @@ def coarse_azimuth(dwells: Sequence[Dwell], *, latitude: float, errors: ErrorMod
     if not dwells:
         raise EstimationError("coarse heading: no dwells")
     b = batch_input(dwells, latitude)
-    if len(_clusters([d.angle for d in dwells])) < 2:
+    angles = len(_clusters([d.angle for d in dwells]))
+    if angles < 2:
         raise EstimationError("coarse heading: all dwells at one angle")
-    azimuth = float(coarse_azimuth_batch(b, errors)[0])
+    azimuth = float(coarse_azimuth_batch(b, errors, bias_free=angles >= 3)[0])
     if not math.isfinite(azimuth):
         raise EstimationError("coarse heading: non-finite result")
     return azimuth
@@ -772,9 +782,17 @@ def _stack(rows: Sequence[BatchInput]) -> BatchInput:
 def coarse_azimuth_many(
     fixes: Sequence[Sequence[Dwell]], *, latitude: Sequence[float], errors: ErrorModel
 ) -> Array:
-    """:func:`coarse_azimuth` of many fixes of as many dwells each, in one batch (rad)."""
+    """:func:`coarse_azimuth` of many fixes of one layout (as many dwells, at as many angles as
+    the first), in one batch (rad).
+
+    Raises:
+        EstimationError: as :func:`coarse_azimuth`, for any of the fixes (the batch is one).
+    """
     rows = [batch_input(d, lat) for d, lat in zip(fixes, latitude, strict=True)]
-    return coarse_azimuth_batch(_stack(rows), errors)
+    angles = len(_clusters([d.angle for d in fixes[0]])) if fixes else 0
+    if angles < 2:
+        raise EstimationError("coarse heading: all dwells at one angle")
+    return coarse_azimuth_batch(_stack(rows), errors, bias_free=angles >= 3)
 
 
 def fix_from_batch(

@@ -16,7 +16,8 @@ class FixTime:
     """The time a request's plan needs.
 
     Attributes:
-        positions: turntable stops in the plan (the adaptive fine stage included).
+        positions: turntable stops in the plan (the adaptive fine stage included, and the most
+            coarse stops it makes: three).
         measuring: s, the dwells plus a settle time at each stop: the least a fix takes.
         worst_case: s, ``measuring`` plus every move (and the move home) at ``rotate_timeout``:
             the most a fix can take before a guard ends it.

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 from nfs_ros.core.types import SCHEMES
-from nfs_ros.core.units import angle_between, wrap_2pi
+from nfs_ros.core.units import EARTH_RATE, angle_between, wrap_2pi
 from nfs_ros.errors import ConfigError
 
 #: Quadrant position dwell as a fraction of dwell_time: it resolves the east/west mirror and,
@@ -14,11 +14,17 @@ from nfs_ros.errors import ConfigError
 QUADRANT_FRACTION = 0.25
 #: The adaptive coarse stage: a0 and a0 + 90°, dwell_time/4 each (dwell_time/2 in all). With the
 #: gyro bias taken as zero (estimators.coarse_azimuth) the two give the axis's cosine and sine:
-#: enough to place the east-west pair, 90° of travel. A stop at a0 + 180° to see the bias was
-#: one more move and settle (~1.8 s) for a placement that a bias of 0.5 °/h at 45° moves by
-#: < 4° (σ × 1.002). The fix itself solves the bias from every dwell.
+#: enough to place the east-west pair, 90° of travel. A bias b moves that placement by about
+#: asin(√2·b/Ω_h) and, while that is small, costs σ up to 1/cos of it (the fix solves the bias
+#: from every dwell). Where ADAPTIVE_BIAS_SIGMAS σ of the configured bias could move it by more
+#: than ADAPTIVE_PLACEMENT_LIMIT (high latitude, a poor gyro) the stage makes a third stop,
+#: a0 + 180° (dwell_time/6 each): the bias is then solved before the pair is placed. The
+#: DSP-1760 class's 0.5 °/h takes two stops up to 68.7° of latitude.
 ADAPTIVE_COARSE_POSITIONS = 2
-ADAPTIVE_COARSE_FRACTION = 0.25
+ADAPTIVE_COARSE_MAX_POSITIONS = 3
+ADAPTIVE_COARSE_SHARE = 0.5  # of dwell_time, over the coarse stops
+ADAPTIVE_BIAS_SIGMAS = 2.0
+ADAPTIVE_PLACEMENT_LIMIT = math.radians(15.0)
 #: Positions the adaptive scheme adds after its coarse stage (east, west; dwell_time each).
 ADAPTIVE_FINE_POSITIONS = 2
 
@@ -40,6 +46,7 @@ def plan(
     resolve_quadrant: bool = True,
     positions: int = 4,
     start_angle: float = 0.0,
+    coarse_positions: int = ADAPTIVE_COARSE_POSITIONS,
 ) -> list[PlannedPosition]:
     """The schedule of a scheme.
 
@@ -47,11 +54,12 @@ def plan(
         scheme: one of SCHEMES.
         dwell_time: dwell of each main position (s); the symmetric scheme splits its first
             position in two halves (0-180-0 with T/2, T, T/2); the adaptive coarse stage uses
-            two positions a0, a0 + 90° of dwell_time/4 (its fine stage comes from
-            plan_adaptive_fine).
+            ``coarse_positions`` positions a0, a0 + 90° (, a0 + 180°) sharing dwell_time/2
+            (its fine stage comes from plan_adaptive_fine).
         resolve_quadrant: add the short 90° position of the two-position schemes.
         positions: number of equally spaced positions of multi_position (≥ 3).
         start_angle: θ of the first position (rad).
+        coarse_positions: the adaptive coarse stops, 2 or 3 (:func:`adaptive_coarse_positions`).
 
     Returns:
         The positions in the order to visit them (for adaptive: the coarse stage only).
@@ -59,6 +67,8 @@ def plan(
     Raises:
         ConfigError: unknown scheme, non-positive dwell, too few positions.
     """
+    if coarse_positions not in (ADAPTIVE_COARSE_POSITIONS, ADAPTIVE_COARSE_MAX_POSITIONS):
+        raise ConfigError(f"the adaptive coarse stage has 2 or 3 stops, not {coarse_positions!r}")
     if scheme not in SCHEMES:
         raise ConfigError(f"unknown scheme {scheme!r}; known: {', '.join(SCHEMES)}")
     if not (math.isfinite(dwell_time) and dwell_time > 0.0):
@@ -88,19 +98,42 @@ def plan(
         if positions < 3:
             raise ConfigError(f"multi_position needs >= 3 positions, got {positions}")
         return _circle(a0, positions, dwell_time, "main")
-    coarse = ADAPTIVE_COARSE_FRACTION * dwell_time
+    coarse = ADAPTIVE_COARSE_SHARE * dwell_time / coarse_positions
     return [
         PlannedPosition(wrap_2pi(a0 + k * math.pi / 2), coarse, "coarse")
-        for k in range(ADAPTIVE_COARSE_POSITIONS)
+        for k in range(coarse_positions)
     ]
 
 
+def adaptive_coarse_positions(latitude: float, bias_sigma: float) -> int:
+    """The adaptive coarse stops at ``latitude`` (rad) for a gyro whose constant bias has 1σ
+    ``bias_sigma`` (rad/s): 2 where ADAPTIVE_BIAS_SIGMAS σ of it moves the placement of the pair
+    by at most ADAPTIVE_PLACEMENT_LIMIT (√2·kσ ≤ sin(limit)·Ω_h), else 3; 3 for an unknown
+    (NaN) latitude."""
+    omega_h = EARTH_RATE * abs(math.cos(latitude)) if math.isfinite(latitude) else 0.0
+    reach = math.sqrt(2.0) * ADAPTIVE_BIAS_SIGMAS * bias_sigma
+    small = reach <= math.sin(ADAPTIVE_PLACEMENT_LIMIT) * omega_h and omega_h > 0.0
+    return ADAPTIVE_COARSE_POSITIONS if small else ADAPTIVE_COARSE_MAX_POSITIONS
+
+
 def planned_stops(
-    scheme: str, dwell_time: float, *, resolve_quadrant: bool = True, positions: int = 4
+    scheme: str,
+    dwell_time: float,
+    *,
+    resolve_quadrant: bool = True,
+    positions: int = 4,
+    coarse_positions: int = ADAPTIVE_COARSE_MAX_POSITIONS,
 ) -> tuple[int, float]:
     """How many stops the plan makes and how long it dwells in all (s), the adaptive fine stage
-    included (arguments as for :func:`plan`)."""
-    stops = plan(scheme, dwell_time, resolve_quadrant=resolve_quadrant, positions=positions)
+    included (arguments as for :func:`plan`; adaptive by default with the most coarse stops it
+    makes, for a bound that holds at any latitude)."""
+    stops = plan(
+        scheme,
+        dwell_time,
+        resolve_quadrant=resolve_quadrant,
+        positions=positions,
+        coarse_positions=coarse_positions,
+    )
     count, total = len(stops), sum(p.dwell for p in stops)
     if scheme == "adaptive":
         count += ADAPTIVE_FINE_POSITIONS

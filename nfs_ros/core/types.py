@@ -100,6 +100,8 @@ class ErrorModel:
         zero_sigma: encoder zero (and the gyro axis in the turntable plane) vs the vehicle
             axis, rad: a 1:1 heading error.
         drift_rate_sigma: deterministic linear bias drift over a fix, rad/s² (1σ).
+        bias_sigma: constant (turn-on) gyro bias, rad/s (1σ). Every fix solves the bias; only
+            the adaptive scheme's plan uses this (schemes.adaptive_coarse_positions).
     """
 
     latitude_sigma: float
@@ -114,6 +116,7 @@ class ErrorModel:
     tilt_misalignment_sigma: float = 0.0
     zero_sigma: float = 0.0
     drift_rate_sigma: float = 0.0
+    bias_sigma: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -129,6 +132,7 @@ class ErrorModel:
             "tilt_misalignment_sigma",
             "zero_sigma",
             "drift_rate_sigma",
+            "bias_sigma",
         ):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0.0:
@@ -150,6 +154,7 @@ class ErrorModel:
         tilt_misalignment_deg: float = 0.0,
         zero_sigma_deg: float = 0.0,
         drift_rate_sigma_deg_per_h_per_h: float = 0.0,
+        bias_sigma_deg_per_h: float = 0.0,
     ) -> ErrorModel:
         """Build from the datasheet-unit parameters of CONTRACT.md §4 (and core/config.py)."""
         return cls(
@@ -167,6 +172,7 @@ class ErrorModel:
             tilt_misalignment_sigma=math.radians(tilt_misalignment_deg),
             zero_sigma=math.radians(zero_sigma_deg),
             drift_rate_sigma=deg_per_h_to_rad_per_s(drift_rate_sigma_deg_per_h_per_h) / 3600.0,
+            bias_sigma=deg_per_h_to_rad_per_s(bias_sigma_deg_per_h),
         )
 
 

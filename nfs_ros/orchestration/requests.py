@@ -9,7 +9,7 @@ from nfs_ros.core.config import PARAM_SPECS, OrchestratorConfig
 from nfs_ros.core.demand import END_MARGIN, Demand, DemandPlanner
 from nfs_ros.core.demand import SCHEME as DEMAND_SCHEME
 from nfs_ros.core.fix_time import FixTime, fix_time
-from nfs_ros.core.schemes import plan
+from nfs_ros.core.schemes import PlannedPosition, adaptive_coarse_positions, plan
 from nfs_ros.core.types import SCHEMES
 from nfs_ros.errors import ConfigError
 
@@ -66,20 +66,6 @@ def validate_request(
             f"{spec.high:g}] s (0 = the configured {config.dwell_time:g} s)"
         )
     dwell = dwell_time or config.dwell_time
-    shortest = min(
-        p.dwell
-        for p in plan(
-            scheme,
-            dwell,
-            resolve_quadrant=config.resolve_quadrant,
-            positions=config.multi_position_count,
-        )
-    )
-    if demand is None and shortest < config.min_dwell:
-        raise ConfigError(
-            f"{scheme} with dwell_time {dwell:g} s has a {shortest:g} s position, below "
-            f"min_dwell {config.min_dwell:g} s: give a longer dwell_time"
-        )
     needs = planned_time(scheme, dwell, config)
     if demand is None and needs.measuring > config.max_fix_time:
         raise ConfigError(
@@ -101,7 +87,28 @@ def validate_request(
         raise ConfigError(NO_LATITUDE)
     if demand is not None:
         _check_budget(demand, found, config)
+    else:
+        shortest = min(p.dwell for p in request_plan(scheme, dwell, found, config))
+        if shortest < config.min_dwell:
+            raise ConfigError(
+                f"{scheme} with dwell_time {dwell:g} s has a {shortest:g} s position, below "
+                f"min_dwell {config.min_dwell:g} s: give a longer dwell_time"
+            )
     return FixRequest(scheme, dwell, found, source, given, demand)
+
+
+def request_plan(
+    scheme: str, dwell: float, latitude: float, config: OrchestratorConfig
+) -> list[PlannedPosition]:
+    """The positions of a fixed plan under ``config`` at ``latitude`` (rad; NaN: not known yet,
+    the adaptive scheme then counts its three coarse stops: the shortest dwells)."""
+    return plan(
+        scheme,
+        dwell,
+        resolve_quadrant=config.resolve_quadrant,
+        positions=config.multi_position_count,
+        coarse_positions=adaptive_coarse_positions(latitude, config.error_model().bias_sigma),
+    )
 
 
 def _demand(

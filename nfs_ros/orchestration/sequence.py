@@ -25,7 +25,7 @@ from nfs_ros.core.demand import (
     describe_stop,
 )
 from nfs_ros.core.estimators import coarse_azimuth, solve, solve_positions
-from nfs_ros.core.schemes import PlannedPosition, plan, plan_adaptive_fine
+from nfs_ros.core.schemes import PlannedPosition, plan_adaptive_fine
 from nfs_ros.core.types import Dwell, Fix
 from nfs_ros.errors import FixAbortedError, NfsError
 from nfs_ros.orchestration.guards import (
@@ -35,18 +35,18 @@ from nfs_ros.orchestration.guards import (
     over_time,
 )
 from nfs_ros.orchestration.ports import Feedback, Phase, StatusPort, StreamsPort, TurntablePort
-from nfs_ros.orchestration.requests import NAVSAT_SOURCE, NO_LATITUDE
+from nfs_ros.orchestration.requests import NAVSAT_SOURCE, NO_LATITUDE, request_plan
 from nfs_ros.orchestration.run import FixRun
 from nfs_ros.orchestration.vehicle import VehicleFix, to_vehicle
 
 #: s, the shortest wait for a dwell's last samples: the intake hands them over in batches this
 #: far apart (orchestration/intake.py GATHER_PERIOD)
 LOOK_STEP = 0.02
-#: The adaptive fine pair this far (rad) off east-west of the fix is logged (σ costs up to
+#: The adaptive fine pair this far (rad) off east-west of the fix is logged (σ costs at least
 #: 1/cos: 3.5 % at 15°); the DSP-1760's 0.5 °/h bias moves it by < 4° at 45° latitude.
 PAIR_OFF_REPORTED = math.radians(15.0)
 #: s before a dwell's end at which ``before_end`` plans what follows it (the adaptive fine
-#: stage: a coarse solve, 15-50 ms, more on a loaded host), so the move needs no wait for it
+#: stage: a coarse solve, 5-15 ms, more on a loaded host), so the move needs no wait for it
 PLAN_AHEAD = 0.25
 FINALIZE_TIMEOUT = 2.0  # s to wait for the samples of the last dwell still in flight
 WAITING_FEEDBACK_PERIOD = 1.0  # s between feedback messages while a request waits for streams
@@ -209,12 +209,7 @@ class FixSequence:
             return await self._measure_on_demand(run, feedback, cancelled)
         positions = order_for_travel(
             request.scheme,
-            plan(
-                request.scheme,
-                request.dwell_time,
-                resolve_quadrant=config.resolve_quadrant,
-                positions=config.multi_position_count,
-            ),
+            request_plan(request.scheme, request.dwell_time, request.latitude, config),
         )
         fine_pending = request.scheme == "adaptive"
         # adaptive: the fine stage (two positions of dwell_time) is planned after the coarse one
@@ -255,16 +250,17 @@ class FixSequence:
 
     def _report_pair_placement(self, fix: Fix, fine_angle: float) -> None:
         """Log how far the fine pair was from east-west of the fix, when that cost accuracy:
-        the coarse heading takes the gyro bias as zero, and a bias not small against the
-        horizontal Earth rate moves it (the fix solved the bias; its σ is that of the positions
-        measured, up to 1/cos of the misplacement above the best)."""
+        two coarse stops take the gyro bias as zero, and a bias not small against the horizontal
+        Earth rate moves the pair (the fix solved the bias: its σ is honest, that of the
+        positions measured, at least 1/cos of the misplacement above an east-west pair's)."""
         off = abs(math.remainder(fine_angle - (fix.azimuth - math.pi / 2), math.pi))
         if off > PAIR_OFF_REPORTED:
             self.log.info(
                 f"adaptive: the fine pair was {math.degrees(off):.1f} deg off east-west of the "
-                f"fix (placed with the gyro bias taken as zero; the fix's bias "
-                f"{math.degrees(fix.gyro_bias) * 3600.0:.2f} deg/h): sigma up to "
-                f"{1.0 / math.cos(off):.2f}x the best"
+                f"fix (the fix's gyro bias {math.degrees(fix.gyro_bias) * 3600.0:.2f} deg/h): "
+                f"sigma at least {1.0 / math.cos(off):.2f}x that of a pair east-west; for a gyro "
+                "whose constant bias is this large, set gyro.bias_sigma_deg_per_h to it (the "
+                "coarse stage then makes three stops and solves it)"
             )
 
     def _solve(
@@ -562,8 +558,9 @@ class FixSequence:
             raise FixAbortedError(
                 f"adaptive: {len(coarse)} coarse dwells found, expected {coarse_count}"
             )
-        # two positions (0 and 90° from where the table stood), the bias taken as zero: enough
-        # to place the pair; the fix solves the bias from all four
+        # 0 and 90° from where the table stood, the bias taken as zero (0, 90 and 180°, the
+        # bias solved, where it may be large against the Earth rate): enough to place the pair;
+        # the fix solves the bias from every dwell
         errors = run.config.error_model()
         azimuth = coarse_azimuth(coarse, latitude=request.latitude, errors=errors)
         here = self.turntable.angle()

@@ -12,7 +12,7 @@ from rigid_body import OMEGA, rigid_dwells
 
 from nfs_ros.core.estimators import coarse_azimuth, solve, solve_many, solve_positions
 from nfs_ros.core.model import bias_mean_covariance
-from nfs_ros.core.schemes import plan, plan_adaptive_fine
+from nfs_ros.core.schemes import adaptive_coarse_positions, plan, plan_adaptive_fine
 from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel, Fix
 from nfs_ros.core.units import wrap_pi
 from nfs_ros.errors import EstimationError
@@ -25,7 +25,7 @@ def _scheme_dwells(scheme: str, gamma: float, lat: float, **kw: float) -> list[D
     positions = plan(scheme, 60.0)
     angles = [p.angle for p in positions]
     if scheme == "adaptive":  # the fine stage as planned from the coarse heading (bias as zero:
-        # rigid_dwells' 4 deg/h bias misplaces the pair by up to 35 deg; the fix still solves it)
+        # rigid_dwells' 4 deg/h bias misplaces the pair by tens of degrees; the fix solves it)
         coarse = coarse_azimuth(rigid_dwells(gamma, lat, angles, **kw), latitude=lat, errors=EM)
         angles += [p.angle for p in plan_adaptive_fine(coarse, 60.0, angles[-1])]
     return rigid_dwells(gamma, lat, angles, **kw)
@@ -233,6 +233,32 @@ def test_adaptive_coarse_stage_two_stops_place_the_pair_the_fix_solves_the_bias(
             assert not fix.ambiguous and fix.reliable, fix.warning
             assert abs(wrap_pi(fix.azimuth - gamma)) < 5.0 * math.sqrt(fix.variance)
             assert fix.gyro_bias == pytest.approx(bias, abs=1e-7)
+
+
+def test_three_coarse_stops_solve_the_bias_two_take_it_as_zero() -> None:
+    """Where the configured bias could move the pair by more than 15 deg (2 sigma), the coarse
+    stage makes a third stop (0-90-180 at dwell_time/6) and its heading solves the bias: exact
+    with a bias of half the horizontal Earth rate, which moves the two-stop heading by degrees."""
+    lat = RAD(75.0)
+    em = replace(EM, bias_sigma=RAD(0.5) / 3600.0)
+    assert adaptive_coarse_positions(RAD(45.0), em.bias_sigma) == 2
+    assert adaptive_coarse_positions(RAD(68.0), em.bias_sigma) == 2
+    assert adaptive_coarse_positions(RAD(-69.5), em.bias_sigma) == 3
+    assert adaptive_coarse_positions(lat, em.bias_sigma) == 3
+    assert adaptive_coarse_positions(math.nan, 0.0) == 3
+    three = plan("adaptive", 30.0, coarse_positions=3)
+    assert [round(math.degrees(p.angle)) for p in three] == [0, 90, 180]
+    assert [p.dwell for p in three] == pytest.approx([5.0] * 3)
+    bias = 0.5 * 7.2921150e-5 * math.cos(lat)
+    for gamma in (RAD(a) for a in range(0, 360, 45)):
+        kw = {"base_roll": RAD(1.0), "base_pitch": RAD(0.7), "bias": bias, "dwell": 5.0}
+        solved = coarse_azimuth(rigid_dwells(gamma, lat, [p.angle for p in three], **kw),
+                                latitude=lat, errors=em)
+        assert abs(wrap_pi(solved - gamma)) < 1e-6
+        zero = coarse_azimuth(rigid_dwells(gamma, lat, [0.0, math.pi / 2], **kw),
+                              latitude=lat, errors=em)
+        # a bias adds b to both rates: it moves the heading unless along (1, 1), at 45 and 225
+        assert abs(wrap_pi(zero - gamma)) > RAD(1.0) or round(math.degrees(gamma)) in (45, 225)
 
 
 def test_a_coarse_heading_needs_two_angles() -> None:

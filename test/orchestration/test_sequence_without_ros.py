@@ -226,14 +226,17 @@ def test_the_short_way_round_keeps_the_fix(scheme: str) -> None:
     assert abs(error) < 5.0 * math.sqrt(published[0].fix.variance)
 
 
-@pytest.mark.parametrize("bias_deg_per_h", [0.0, 4.0])
+@pytest.mark.parametrize(("bias_deg_per_h", "configured_deg_per_h"), [(0.0, 0.5), (4.0, 0.5),
+                                                                      (4.0, 4.0)])
 def test_an_adaptive_pair_misplaced_by_the_gyro_bias_is_logged_and_the_fix_holds(
-    bias_deg_per_h: float,
+    bias_deg_per_h: float, configured_deg_per_h: float
 ) -> None:
-    """The coarse stage places the pair with the bias taken as zero: 4 deg/h (a third of the
+    """Two coarse stops place the pair with the bias taken as zero: 4 deg/h (a third of the
     horizontal Earth rate at 40 deg) moves it by ~20 deg at this heading; the fix solves the
-    bias from all four dwells and stays within its sigma, and the log says what it cost."""
-    rig, run = planned_fix("adaptive", 8.0)
+    bias from all four dwells and stays within its sigma, and the log says what it cost. With
+    the gyro's bias configured that large, the coarse stage makes three stops and solves it."""
+    configured: dict[str, object] = {"gyro.bias_sigma_deg_per_h": configured_deg_per_h}
+    rig, run = planned_fix("adaptive", 8.0, Rig, **configured)
     bias = math.radians(bias_deg_per_h) / 3600.0
     rig.bumps = [(0.0, math.inf, bias)]
     published: list[VehicleFix] = []
@@ -242,11 +245,13 @@ def test_an_adaptive_pair_misplaced_by_the_gyro_bias_is_logged_and_the_fix_holds
     )
     assert outcome.success, outcome.message
     fix = published[0].fix
+    three = configured_deg_per_h > 1.0
+    assert len(fix.positions) == (5 if three else 4)
     error = math.remainder(fix.azimuth - rig.azimuth, 2 * math.pi)
     assert abs(error) < 5 * math.sqrt(fix.variance)
     assert fix.gyro_bias == pytest.approx(bias, abs=0.2 * abs(bias) + 4e-6)
     said = [m for m in rig._log if "fine pair was" in m]
-    assert bool(said) == (bias_deg_per_h > 0.0), rig._log
+    assert bool(said) == (bias_deg_per_h > 0.0 and not three), rig._log
 
 
 def test_a_dwell_before_a_move_ends_where_the_turntable_holds_it_whatever_the_latency() -> None:
