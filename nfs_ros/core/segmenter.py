@@ -11,7 +11,7 @@ orchestrator replays to the same dwells and the same fix.
 Samples may arrive before the joint state that covers them (different topics, different
 latencies): they wait in a bounded queue. A closed segment becomes a Dwell once the gyro stream
 (and the tilt stream, once one was seen) has passed its end, so late samples are never lost; the
-tilt stream's stamps are evenly spaced, so it has passed once its latest is within half its
+tilt stream's stamps are evenly spaced, so it has passed once its latest is within most of its
 spacing of the end (TILT_NEXT_SHARE).
 """
 
@@ -56,9 +56,12 @@ SETTLE_F_LIMIT = 2.0
 SETTLE_MIN_RATE_HZ = 80.0
 #: The tilt stream has passed a segment's end once its latest stamp is within this share of
 #: its least spacing of the end: the inclinometer's stamps are evenly spaced (a clock of its
-#: output rate, nfs_ros/protocols/sample_clock.py), so none can come between (at 5 Hz the
-#: dwell is final up to 200 ms sooner, 75 ms on average, than on the next report).
-TILT_NEXT_SHARE = 0.5
+#: output rate, nfs_ros/protocols/sample_clock.py), so the next one is a spacing later and none
+#: can come between. The share left (20 ms at 5 Hz) is for a stamp off the grid: the clock's
+#: slew is at most 100 ppm, and a re-anchor (a gross error, counted in /diagnostics) steps back
+#: by more than its 5 ms threshold. (0.5 before: the last dwell's answer waited for the next
+#: report whenever its end lay 0.1-0.18 s past the latest, 40 % of the time at 5 Hz.)
+TILT_NEXT_SHARE = 0.9
 
 
 class SettleTest:

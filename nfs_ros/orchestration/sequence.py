@@ -57,9 +57,10 @@ HOME_TOLERANCE = 1e-9  # rad: already home, no move
 FRESH_JOINT_WAIT = 1.0  # s at most for fresh joint states before believing the table is home
 #: s of samples before a dwell followed by a move holds its plan at which the move is asked
 #: for, with the stamp where it holds it (Rotate hold_until): the request's way through the
-#: executors and DDS (15-30 ms here, more on a loaded host) is then spent while the table still
-#: measures. A request that arrives late moves at once: the dwell is only longer.
-HOLD_AHEAD = 0.2
+#: executors and DDS (15-60 ms here, more on a loaded host) is then spent while the table still
+#: measures. The samples lag the clock (30-150 ms here), so the request leaves that much less
+#: ahead; one that arrives late moves at once: the dwell is only longer.
+HOLD_AHEAD = 0.25
 MIN_DWELL_MARGIN = 0.5  # s beyond min_dwell a dwell holds before a fix on demand may end it
 
 
@@ -430,8 +431,9 @@ class FixSequence:
         ``progress_of`` maps the seconds measured in the open dwell to the progress 0..1;
         ``sigma`` is the predicted 1σ (deg) the feedback reports; ``extend``: the dwell the
         table stands at goes on (no rotating, no settling reported); ``before_end`` is called
-        once, PLAN_AHEAD s of samples before the dwell holds its plan (the adaptive fine stage is
-        planned there: solving at the end would keep the table idle as long)."""
+        once, PLAN_AHEAD s of samples before the dwell holds its plan, or when the move after it
+        is asked for if that is sooner (the adaptive fine stage is planned there: solving at the
+        end would keep the table idle as long)."""
         config = run.config
 
         def report(phase: Phase, extra: float = 0.0) -> None:
@@ -495,10 +497,10 @@ class FixSequence:
                 report(phase, min(measured, position.dwell))
                 reason = until() if until is not None else ""
             left = position.dwell - measured - ahead  # s of samples until it holds its plan
-            if before_end is not None and counting and left <= PLAN_AHEAD:
+            early = HOLD_AHEAD if anticipate else 0.0
+            if before_end is not None and counting and left <= max(PLAN_AHEAD, early):
                 before_end()
                 before_end = None
-            early = HOLD_AHEAD if anticipate else 0.0
             if reason or (counting and left <= early):
                 break
             # the samples that end the wait are due in (left - early) s: look then, not up to a

@@ -177,12 +177,13 @@ def test_uncovered_gyro_samples_show_how_far_the_open_dwell_has_come() -> None:
 
 
 def test_a_dwell_is_final_once_the_evenly_spaced_tilt_stream_has_no_report_left_in_it() -> None:
-    """5 Hz reports at 0.0, 0.2, ...: a dwell ending at 4.05 s has its last one at 4.0, the next
-    is due at 4.2: final at once, not on the 4.2 report; one ending at 4.15 waits for it."""
-    for end, final_early in ((4.05, True), (4.15, False)):
+    """5 Hz reports at 0.0, 0.2, ...: a dwell ending at 4.05 s or 4.15 s has its last one at 4.0,
+    the next is due at 4.2: final at once, not on the 4.2 report; one ending at 4.19 (within the
+    margin left for a stamp off the grid) waits for it."""
+    for end, final_early in ((4.05, True), (4.15, True), (4.19, False)):
         segmenter = DwellSegmenter(settle_time=SETTLE)
-        for k in range(round(end / 0.05) + 1):
-            segmenter.feed_joint(k * 0.05, 0.0)
+        for k in range(round(end / 0.01) + 1):
+            segmenter.feed_joint(k * 0.01, 0.0)
         segmenter.feed_tilts(np.arange(0, 21) * 0.2, np.zeros(21), np.full(21, 0.002))
         segmenter.feed_rates(np.arange(0, 430) * 0.01, np.zeros(430))
         segmenter.close(wait_for_streams=True)
