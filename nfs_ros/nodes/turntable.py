@@ -356,6 +356,12 @@ class Turntable(SerialDriverNode):
         held = self._hold(ns_from_stamp(req.hold_until), timeout)
         if held:
             return self._fail(resp, held)
+        if self._already_at(cfg.counts(target)):
+            # no move (a controller would not move either): the still state just polled, its
+            # stamp at or after the hold, is the answer (a last dwell ends on it)
+            assert self._state is not None
+            resp.success, resp.message, resp.angle = True, "", self._state.angle
+            return resp
         # The table still, as late as can be (the dwell before the move ends there): `get pos`
         # and `move abs` in one write. The controller answers the first before it starts the
         # move, so the answer holds at the write: stamped there, and the move loses no round
@@ -378,6 +384,25 @@ class Turntable(SerialDriverNode):
             return self._watch_move(resp, target, timeout)
         finally:
             self._moving.clear()
+
+    def _already_at(self, counts: int) -> bool:
+        """Is the table idle at ``counts``? Asked afresh (``get pos``, stamped at its write)
+        when the latest state says so; False when it does not, or the controller is silent."""
+        cfg = self.config
+        assert cfg is not None
+        with self._state_cond:
+            state = self._state
+        if state is None or state.busy or cfg.counts(state.angle) != counts:
+            return False
+        try:
+            (still,), sent, _ = self._exchange(("get pos",))
+        except DeviceError as exc:
+            self._poll_failed(str(exc))
+            return False
+        self._take_state(still, sent)
+        with self._state_cond:
+            state = self._state
+        return state is not None and not state.busy and cfg.counts(state.angle) == counts
 
     def _hold(self, until_ns: int, timeout: float) -> str:
         """Keep the table still until the node's clock reads ``until_ns`` (0: no hold), so the

@@ -74,6 +74,13 @@ class TurntablePort(Protocol):
         ...
 
 
+    def hold_in_place(self, angle: float, hold_until: float) -> None:
+        """Ask for a still joint state stamped at or after ``hold_until`` (s, on the streams'
+        clock), the table held where it stands at ``angle`` (rad, its own latest angle: a rotate
+        there, no move); the answer is not waited for (the joint state is what counts)."""
+        ...
+
+
 class StreamsPort(Protocol):
     """The device streams as the sequence sees them, and the pace it looks at them."""
 

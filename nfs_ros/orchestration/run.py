@@ -100,6 +100,8 @@ class FixRun:
         self.stop_reason = ""  # what ended the measuring (core.demand.STOP_*), once it ended
         #: stamp where the dwell before the next move holds its plan (Rotate hold_until)
         self.hold_until: float | None = None
+        #: the first joint state stamped at or after this ends the last dwell (freeze_stamp)
+        self.end_at: float | None = None
         # joint states kept from the segmenter and the bag while a stop is confirmed (None: fed
         # at once): (stamp, angle, the message to record as (topic, data, log_time_ns) or None)
         self.held_joints: list[tuple[float, float, tuple[str, bytes, int] | None]] | None = None
@@ -143,6 +145,8 @@ class FixRun:
         if message is not None:
             self.record(message[0], message[1], t, message[2])
         self.segmenter.feed_joint(t, angle)
+        if self.end_at is not None and t >= self.end_at:
+            self.freeze_stamp = t  # the last dwell ends on the first state at or after end_at
 
     def hold_joints(self) -> None:
         """Keep joint states from the segmenter and the bag: the open dwell counts no sample

@@ -472,7 +472,8 @@ class FixSequence:
         # holds its plan, with the stamp where it holds it (run.hold_until, for the next move):
         # the turntable keeps the table still until then and ends the dwell there, so the dwell
         # holds its plan to a poll's round trip, however long the request takes to get there.
-        anticipate = not last and until is None
+        # The last one ends the same way, the table held where it stands (_end_in_place).
+        anticipate = until is None
         while True:
             check_run(run, cancelled, self.streams)
             with run.lock:
@@ -512,12 +513,44 @@ class FixSequence:
             with run.lock:
                 run.hold_until = run.segmenter.hold_stamp(position.dwell)
         if last:
+            await self._end_in_place(run, reached, cancelled)
             # The last dwell ends here: nothing stamped later is recorded, so the bag's last
             # stationary segment ends where the live one does (nfs_ros/core/segmenter.py).
             with run.lock:
-                run.freeze_stamp = run.segmenter.latest_joint_stamp
+                if run.freeze_stamp is None:
+                    run.freeze_stamp = run.segmenter.latest_joint_stamp
                 run.segmenter.close(wait_for_streams=True)
         return reason
+
+    async def _end_in_place(
+        self, run: FixRun, reached: float, cancelled: Callable[[], bool]
+    ) -> None:
+        """The last planned dwell ends where it holds its plan (run.hold_until): the turntable
+        is asked to hold the table where it stands until then (hold_in_place: no move, a still
+        state stamped at the hold; its answer is not waited for, it came 30-80 ms after that
+        state here), and the dwell ends on the first joint state at or after it (run.end_at:
+        the run freezes there), the turntable's own poll if that comes first or it cannot be
+        asked. Without a hold, or with a joint state past it already, the caller ends it on the
+        latest joint state.
+
+        Raises:
+            FixAbortedError: cancelled, over time, or a stream fell silent meanwhile.
+        """
+        with run.lock:
+            hold, run.hold_until = run.hold_until, None
+            latest = run.segmenter.latest_joint_stamp
+            if hold is None or (latest is not None and latest >= hold):
+                return
+            run.end_at = hold
+        here = self.turntable.angle()  # the driver's own counts: a target it is exactly at
+        if self.turntable.available():
+            self.turntable.hold_in_place(reached if here is None else here, hold)
+        while True:
+            with run.lock:
+                if run.freeze_stamp is not None:
+                    return
+            check_run(run, cancelled, self.streams)
+            await self.streams.tick(LOOK_STEP)
 
     async def _wait_dwells(self, run: FixRun, expected: int) -> list[Dwell]:
         """The ``expected`` dwells once final: the last one's samples still in flight arrive

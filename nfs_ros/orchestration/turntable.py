@@ -162,6 +162,11 @@ class RotateClient:
             )
         return float(response.angle)
 
+    def hold_in_place(self, angle: float, hold_until: float) -> None:
+        request = Rotate.Request(angle=angle, relative=False, timeout=0.0)
+        request.hold_until = stamp_from_ns(round(hold_until * 1e9))
+        self._client.call_async(request)  # the client keeps it until its answer comes
+
     async def stop(self) -> str:
         """Stop the stage now (`turntable/stop`); what happened, for the failure message."""
         if not self._stop.service_is_ready():

@@ -146,6 +146,23 @@ def test_a_move_held_until_a_stamp_starts_after_a_still_state_stamped_there(
     assert hold <= last_still < first_moving, (hold, last_still, first_moving)
 
 
+def test_a_hold_where_the_table_stands_sends_no_move_and_answers_with_a_still_state(
+    table: tuple[Turntable, Node, Any], rig: SimRig
+) -> None:
+    """A rotate to the angle the table is at, held: no `move abs` (the stage is never
+    commanded), the answer comes with a still state stamped at or after the hold (where a last
+    dwell ends)."""
+    _, probe, client = table
+    joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
+    assert joints.wait_for(lambda m: len(m) >= 2)
+    hold = probe.get_clock().now().nanoseconds * 1e-9 + 0.3
+    resp = _call(probe, client, 0.0, hold_until=hold)
+    assert resp.success and resp.angle == 0.0, resp.message
+    assert joints.wait_for(lambda m: _joint_states(joints)[-1][0] >= hold)
+    assert all(p == 0.0 for _, p in _joint_states(joints))
+    assert math.isinf(rig.world._turntable.since_arrival)  # never commanded since start-up
+
+
 def test_a_held_move_is_stopped_before_it_starts_and_a_hold_beyond_the_timeout_refused(
     table: tuple[Turntable, Node, Any],
 ) -> None:

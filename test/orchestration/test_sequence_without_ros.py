@@ -48,7 +48,8 @@ class Rig:
         self.theta = 0.0
         self.run: FixRun | None = None
         self.moves: list[float] = []
-        self.holds: list[float | None] = []  # each move's hold_until
+        self.holds: list[float | None] = []  # each rotate_to's and hold_in_place's hold_until
+        self.held_in_place: list[float] = []  # hold_in_place: the last dwell's end
         self.move_delay = 0.0  # s from rotate_to to the table moving
         self.phases: list[Phase] = []
         self.bumps: list[tuple[float, float, float]] = []  # (from, to, rad/s) on the rig clock
@@ -71,8 +72,8 @@ class Rig:
         for _ in range(round(self.move_delay / TICK)):  # the command's way to the turntable
             self.advance(TICK)
             await asyncio.sleep(0)
-        if hold_until is not None and hold_until > self.t:  # it keeps the table still until then
-            self.advance(math.ceil((hold_until - self.t) * GYRO_HZ - 1e-6) / GYRO_HZ)
+        while hold_until is not None and self.t < hold_until:  # the table still until then
+            self.advance(max(math.ceil((hold_until - self.t) * GYRO_HZ - 1e-6), 1) / GYRO_HZ)
         self.last_still()
         start = self.theta
         steps = int(MOVE_TIME / TICK)
@@ -81,6 +82,13 @@ class Rig:
             self.advance(TICK)
             await asyncio.sleep(0)
         return angle
+
+    def hold_in_place(self, angle: float, hold_until: float) -> None:
+        self.held_in_place.append(angle)
+        self.holds.append(hold_until)
+        while self.t < hold_until:  # the turntable's still state at the hold ends the dwell
+            self.advance(max(math.ceil((hold_until - self.t) * GYRO_HZ - 1e-6), 1) / GYRO_HZ)
+        self.last_still()
 
     # StreamsPort
     def stats(self, name: str) -> StreamStats:
@@ -265,13 +273,14 @@ def test_a_dwell_before_a_move_ends_where_the_turntable_holds_it_whatever_the_la
         run_fix(rig, run)
         durations = [d.duration for d in run.segmenter.dwells]
         assert len(durations) == 4
-        holds = rig.holds[:3]  # the moves that end a dwell (not the one home)
-        assert all(h is not None for h in holds), rig.holds
+        # three moves and the last dwell's hold where the table stands end a dwell each
+        assert all(h is not None for h in rig.holds[:4]), rig.holds
+        assert [round(math.degrees(a)) for a in rig.held_in_place] == [270]
+        assert rig.holds[4:] == [None]  # home: nothing to hold
         # asked for within a tick (the rig's look) of HOLD_AHEAD: a longer way arrives late
         late = delay - HOLD_AHEAD + TICK if delay > HOLD_AHEAD - TICK else 0.0
-        for d in durations[:3]:
+        for d in durations:
             assert 3.0 <= d <= 3.0 + late + 2.0 / GYRO_HZ, (delay, durations)
-        assert rig.holds[3] is None  # home: nothing to hold
 
 
 class LateTiltRig(Rig):
@@ -350,12 +359,11 @@ def test_a_dwell_left_for_a_move_ends_on_the_gyro_samples_not_the_slower_joint_s
     run_fix(rig, run)
     durations = [d.duration for d in run.segmenter.dwells]
     assert len(durations) == 4
-    # the dwells before a move: each its plan and at most a look later, though the joint
-    # states that cover its samples come a quarter of a second apart (the last dwell ends on
-    # one: nothing is recorded past it)
-    for d in durations[:3]:
+    # each its plan and at most a look later, though the joint states that cover its samples
+    # come a quarter of a second apart: the turntable's still state at the hold ends it, the
+    # last one's too (it had ended on the next idle poll, up to 0.25 s late)
+    for d in durations:
         assert 3.0 <= d <= 3.0 + LOOK_STEP + 1.0 / GYRO_HZ, durations
-    assert 3.0 <= durations[3] <= 3.0 + rig.joint_period + 1.0 / GYRO_HZ, durations
 
 
 class SlowFirstMoveRig(Rig):
