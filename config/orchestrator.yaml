@@ -25,6 +25,9 @@
     # settle test: its 0.4 s windows are cut in blocks this long, s (0.05: the test of bags
     # recorded before this parameter) (range 0.02 to 0.1)
     settle_block_time: 0.025
+    # settle test: a window passes when its block means scatter by less than this many times
+    # white noise's variance (2.0: the test of bags recorded before this parameter) (range 1.2 to 10)
+    settle_variance_ratio: 3.0
     # a dwell settled by the data estimates its noise from the samples after the settle test's
     # 0.4 s window (its mean: from all; false: the noise from all, as before)
     noise_after_settle_window: true

@@ -168,6 +168,7 @@ def one_fix(
             settle_from_data=config.settle_from_data,
             noise_after_settle_window=config.noise_after_settle_window,
             settle_block_time=config.settle_block_time,
+            settle_variance_ratio=config.settle_variance_ratio,
         )
         plain.feed_joints(a["joint_t"], a["angle"])
         plain.feed_tilts(a["tilt_t"], a["roll"], a["pitch"])

@@ -145,6 +145,14 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         0.1,
     ),
     ParamSpec(
+        "settle_variance_ratio",
+        3.0,
+        "settle test: a window passes when its block means scatter by less than this many "
+        "times white noise's variance (2.0: the test of bags recorded before this parameter)",
+        1.2,
+        10.0,
+    ),
+    ParamSpec(
         "noise_after_settle_window",
         True,
         "a dwell settled by the data estimates its noise from the samples after the settle "
@@ -298,6 +306,7 @@ class OrchestratorConfig:
     settle_time: float
     settle_from_data: bool
     settle_block_time: float
+    settle_variance_ratio: float
     noise_after_settle_window: bool
     resolve_quadrant: bool
     multi_position_count: int
@@ -386,6 +395,7 @@ def _field_name(param: str) -> str:
 BEFORE_PARAMETER: dict[str, float | int | bool | str] = {
     "settle_block_time": 0.05,
     "noise_after_settle_window": False,
+    "settle_variance_ratio": 2.0,
 }
 
 # Keys the drivers' or the simulator's parameters may share in a `/**` file.

@@ -47,10 +47,14 @@ SETTLE_WINDOW_S = 0.4
 #: 8 blocks a window: F(7, ~400) at 0.95, a stationary window passed 19 times in 20) ...
 SETTLE_BLOCK_S = 0.025
 #: ... passing when the variance of the window's block means is below this many times what white
-#: noise of the blocks' own scatter gives: with 16 blocks of 25 ms, F(15, ~400) at 0.99, so a
-#: stationary window passes 98 times in 100 at 1 kHz (a miss costs one block) and a ringing must
-#: be well inside the noise to pass.
-SETTLE_F_LIMIT = 2.0
+#: noise of the blocks' own scatter gives (the orchestrator's ``settle_variance_ratio``; 2.0
+#: before it existed). What the limit trades: the ringing left where the count starts moves the
+#: dwell's mean by what it has still to ring out as an angle, ε(t_c)/T. On the simulated stage
+#: (0.0003°, 8 Hz, τ 0.2 s; DSP-1760 at 1 kHz; 400 stops) the count starts 0.29 s after the
+#: stop at 2.0, and that error is 0.093, 0.066, 0.046 σ (rms) of a 7.5, 15, 30 s dwell's white
+#: noise; at 3.0, 0.225 s and 0.121, 0.085, 0.060 σ: 1.5, 0.7, 0.4 % of their variance. (2.0 is
+#: F(15, ~400) at 0.99: a quiet window failed 2 times in 100; at 3.0 almost never.)
+SETTLE_VARIANCE_RATIO = 3.0
 #: A gyro slower than this has blocks too thin to test (4 samples in 50 ms, 2 in 25 ms): no test
 #: (the upper bound settle_time decides).
 SETTLE_MIN_RATE_HZ = 80.0
@@ -71,7 +75,7 @@ class SettleTest:
     noise alone makes the means of consecutive short blocks scatter by the within-block scatter
     over √n; a ringing (or any motion slower than a block) makes them scatter more. The test
     passes at the end of the first window of SETTLE_WINDOW_S (blocks of ``block_time``) whose
-    block-mean variance is below SETTLE_F_LIMIT times the white-noise value, and the dwell counts
+    block-mean variance is below ``ratio`` times the white-noise value, and the dwell counts
     from that window's start (its samples were tested stationary). A platform that never passes
     is taken as settled at the upper bound t_s + settle_time, as before.
 
@@ -88,12 +92,19 @@ class SettleTest:
     does not depend on how the samples were chunked.
     """
 
-    def __init__(self, t_start: float, bound: float, block_time: float = SETTLE_BLOCK_S) -> None:
+    def __init__(
+        self,
+        t_start: float,
+        bound: float,
+        block_time: float = SETTLE_BLOCK_S,
+        ratio: float = SETTLE_VARIANCE_RATIO,
+    ) -> None:
         """A test for a segment that started at ``t_start``, settled at ``bound`` at the latest,
-        on blocks of ``block_time`` s."""
+        on blocks of ``block_time`` s, passing below ``ratio`` (SETTLE_VARIANCE_RATIO)."""
         self.t_start = t_start
         self.bound = bound
         self.block_time = float(block_time)
+        self.ratio = float(ratio)
         self.blocks = max(2, round(SETTLE_WINDOW_S / block_time))  # a window
         self.min_samples = max(2, math.ceil(SETTLE_MIN_RATE_HZ * block_time - 1e-9))
         self.settled_at: float | None = None if bound > t_start else bound
@@ -177,7 +188,7 @@ class SettleTest:
             scatter = scatter + (m - centre) * (m - centre)
             samples = samples + n[c]
         spread = scatter / (w - 1) * (samples / w)
-        quiet = spread < SETTLE_F_LIMIT * within
+        quiet = spread < self.ratio * within
         passed = np.flatnonzero((fewest >= self.min_samples) & (within > 0.0) & quiet)
         if passed.size == 0:
             return None
@@ -193,8 +204,8 @@ class _Segment:
 
     __slots__ = (
         "_accumulator", "_block_time", "_bound", "_cut", "_held", "_held_tilt",
-        "_noise_after_window", "_raw", "_rule", "_settle", "_started", "_tilt_clock", "angle",
-        "closed", "offered", "settled_at", "t_end", "t_start",
+        "_noise_after_window", "_ratio", "_raw", "_rule", "_settle", "_started", "_tilt_clock",
+        "angle", "closed", "offered", "settled_at", "t_end", "t_start",
     )  # fmt: skip
 
     def __init__(
@@ -207,6 +218,7 @@ class _Segment:
         tilt_clock: Callable[[], float | None] = lambda: None,
         noise_after_window: bool = True,
         block_time: float = SETTLE_BLOCK_S,
+        ratio: float = SETTLE_VARIANCE_RATIO,
     ) -> None:
         self.t_start = t
         self.t_end = t  # stamp of the latest joint state in the segment
@@ -229,6 +241,7 @@ class _Segment:
         self._cut: DisturbanceCut | None = None
         self._noise_after_window = noise_after_window
         self._block_time = block_time
+        self._ratio = ratio
 
     @property
     def accumulator(self) -> DwellAccumulator:
@@ -310,7 +323,7 @@ class _Segment:
     def _process(self, t: np.ndarray, rate: np.ndarray) -> None:
         if self.settled_at is None:
             if self._settle is None:
-                self._settle = SettleTest(self.t_start, self._bound, self._block_time)
+                self._settle = SettleTest(self.t_start, self._bound, self._block_time, self._ratio)
             self._settle.offer(t, rate)
             if self._settle.settled_at is None:
                 self._held.append((t, rate))
@@ -422,6 +435,7 @@ class DwellSegmenter:
         disturbance: DisturbanceRule | None = None,
         noise_after_settle_window: bool = True,
         settle_block_time: float = SETTLE_BLOCK_S,
+        settle_variance_ratio: float = SETTLE_VARIANCE_RATIO,
     ) -> None:
         """Start with no data.
 
@@ -445,6 +459,7 @@ class DwellSegmenter:
                 ringing the test leaves cannot reach (false: from all its samples, as bags
                 recorded before the orchestrator parameter of the name).
             settle_block_time: s, the settle test's blocks (:class:`SettleTest`).
+            settle_variance_ratio: the settle test's limit (:class:`SettleTest`, > 1).
         """
         for name, value in (("settle_time", settle_time), ("tolerance", tolerance)):
             if not (math.isfinite(value) and value >= 0.0):
@@ -455,6 +470,9 @@ class DwellSegmenter:
         if not (math.isfinite(settle_block_time) and 0.0 < settle_block_time <= SETTLE_WINDOW_S):
             raise ValueError(f"settle_block_time must be in (0, {SETTLE_WINDOW_S}] s")
         self.settle_block_time = float(settle_block_time)
+        if not (math.isfinite(settle_variance_ratio) and settle_variance_ratio > 1.0):
+            raise ValueError("settle_variance_ratio must be finite and > 1")
+        self.settle_variance_ratio = float(settle_variance_ratio)
         self.tolerance = float(tolerance)
         self.min_dwell = float(min_dwell)
         self.max_pending = int(max_pending)
@@ -487,6 +505,7 @@ class DwellSegmenter:
             settle_from_data=config.settle_from_data,
             noise_after_settle_window=config.noise_after_settle_window,
             settle_block_time=config.settle_block_time,
+            settle_variance_ratio=config.settle_variance_ratio,
             disturbance=DisturbanceRule(
                 chunk_time=config.disturbance_chunk_time,
                 threshold_sigma=config.disturbance_threshold_sigma,
@@ -559,6 +578,7 @@ class DwellSegmenter:
         return _Segment(
             t, angle, self.settle_time, self.settle_from_data, self.disturbance,
             lambda: self._tilt_routed, self.noise_after_settle_window, self.settle_block_time,
+            self.settle_variance_ratio,
         )  # fmt: skip
 
     def feed_rate(self, t: float, rate: float) -> None:

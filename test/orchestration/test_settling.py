@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.core.segmenter import SETTLE_VARIANCE_RATIO, DwellSegmenter
 from nfs_ros.sim.physics import FixRun
 from nfs_ros.sim.world import SimParams, SimWorld
 
@@ -106,7 +106,9 @@ def test_a_short_dwell_after_a_move_estimates_its_noise_past_the_ringing(rate_hz
     assert _short_dwells(noise_after_window=True, rate_hz=rate_hz) < 1.1
 
 
-def _settle_and_residual(block_time: float, seed: int = 2, stops: int = 40) -> tuple[float, float]:
+def _settle_and_residual(
+    block_time: float, ratio: float = 2.0, seed: int = 2, stops: int = 40
+) -> tuple[float, float]:
     """Stops after 90° moves on the simulated stage (white noise only): the mean wait from the
     arrival to the count start, and the rms ringing angle the counted samples still hold (its
     integral over them) over the white-noise angle N·√T of a 7.5 s dwell."""
@@ -131,8 +133,9 @@ def _settle_and_residual(block_time: float, seed: int = 2, stops: int = 40) -> t
     for arrival, lag in zip(arrivals, lags, strict=True):
         seen &= ~((joint_t >= arrival - 0.01) & (joint_t < arrival + lag))
     segmenter = DwellSegmenter(
-        settle_time=BOUND, settle_from_data=True, min_dwell=0.5, settle_block_time=block_time
-    )
+        settle_time=BOUND, settle_from_data=True, min_dwell=0.5, settle_block_time=block_time,
+        settle_variance_ratio=ratio,
+    )  # fmt: skip
     segmenter.feed_joints(joint_t[seen], a["angle"][seen])
     segmenter.feed_rates(t, a["rate"])
     segmenter.close()
@@ -148,10 +151,20 @@ def _settle_and_residual(block_time: float, seed: int = 2, stops: int = 40) -> t
 
 def test_25_ms_blocks_pass_sooner_and_leave_no_more_ringing() -> None:
     old_wait, old_left = _settle_and_residual(0.05)  # the test of bags recorded before
-    wait, left = _settle_and_residual(0.025)  # the default
+    wait, left = _settle_and_residual(0.025)  # its blocks since, at the ratio of those bags
     # seed 2: 0.349 s -> 0.285 s, ringing left 0.092 -> 0.104 of a 7.5 s dwell's sigma (seeds
     # 0-7: 20-64 ms sooner, ringing left 0.92-1.21x; 400 stops: 0.34 -> 0.30 s, 0.092 -> 0.090).
     # Waiting 40 ms less with 50 ms blocks would leave e^(0.04/0.2) = 1.22x the ringing.
     assert wait < old_wait - 0.015
     assert left < 1.25 * old_left
     assert left < 0.11  # about 1 % of a 7.5 s dwell's white-noise variance
+
+
+def test_the_default_ratio_counts_sooner_and_leaves_a_ringing_the_fix_can_carry() -> None:
+    old_wait, _ = _settle_and_residual(0.025, ratio=2.0)  # before settle_variance_ratio
+    wait, left = _settle_and_residual(0.025, ratio=SETTLE_VARIANCE_RATIO)
+    # seed 2: 0.285 s -> 0.226 s, ringing left 0.104 -> 0.125 of a 7.5 s dwell's sigma (seeds
+    # 0-7: 59-89 ms sooner, ringing left 0.116-0.135; 0.084-0.104 at 2.0)
+    assert wait < old_wait - 0.03
+    assert wait > 0.1  # the ring is still seen: its first 0.1 s never counts
+    assert left < 0.16  # 2.5 % of a 7.5 s dwell's white-noise variance at most
