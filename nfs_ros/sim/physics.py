@@ -37,6 +37,7 @@ from nfs_ros.sim.stage import (
     TurntableSimConfig,
     check_target,
     encoder_reading,
+    index_error_during,
     move_state,
     move_time,
     rocking,
@@ -409,7 +410,12 @@ class FixRun:
             on = (t_abs >= bump.t_start) & (t_abs < bump.t_start + bump.duration)
             true_rate = true_rate + np.where(on, bump.rate, 0.0)
         rate = self.gyro.run(np.broadcast_to(true_rate, (self.runs, n)))
-        encoder = encoder_reading(theta, (self.zero + index_error)[:, None], cfg)
+        # the encoder's error passes from the last stop's index error to this one's over the
+        # move (no jump while the table still stands at the slot's start)
+        moving_error = index_error_during(
+            pos, distance[:, None], self.index_error[:, None], index_error[:, None]
+        )
+        encoder = encoder_reading(theta, self.zero[:, None] + moving_error, cfg)
         tilt_idx = (
             np.arange((-k0) % self._tilt_div, n, self._tilt_div) if self.inclinometer else None
         )

@@ -5,8 +5,12 @@ evaluated as arrays, and the real-time stage of the pty devices (``TurntableStag
 functions where the table is now.
 
 Encoder: θ_true = θ_encoder + zero_offset + index error, the index error drawn afresh (1σ
-``index_sigma``) at each commanded stop; the encoder reading is quantised to
-``encoder_resolution``. Ringing: after the stage arrives the platform rocks about its own x axis
+``index_sigma``) for each commanded stop; the encoder reading is quantised to
+``encoder_resolution``. Over a move the index error passes from the old stop's to the new one's
+in proportion to the move's progress (:func:`index_error_during`): the encoder reads the target
+exactly at the stop, the true stop is off by the fresh error, and the reading never jumps while
+the table stands (a jump at the command would tell a still table from a moving one, which a real
+encoder cannot). Ringing: after the stage arrives the platform rocks about its own x axis
 by ε(t) = A·e^(−t/τ)·sin(2π f t) (a stiff mount excited by the deceleration); the gyro senses ε̇,
 the inclinometer the roll it adds, the encoder nothing.
 """
@@ -125,6 +129,20 @@ def rocking(since_stop: ArrayLike, config: TurntableSimConfig) -> tuple[Array, A
     return np.asarray(eps), np.asarray(eps_dot)
 
 
+def index_error_during(
+    displacement: ArrayLike, distance: ArrayLike, before: ArrayLike, after: ArrayLike
+) -> Array:
+    """The index error (rad) ``displacement`` rad into a move over ``distance`` rad, the error
+    ``before`` at its start and ``after`` at its stop: in proportion to the progress (``after``
+    for no move)."""
+    d = np.asarray(distance, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        progress = np.where(d != 0.0, np.asarray(displacement, dtype=float) / d, 1.0)
+    b, a = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
+    blend = b + (a - b) * np.clip(progress, 0.0, 1.0)
+    return np.asarray(np.where(progress >= 1.0, a, blend))  # exactly the stop's at the stop
+
+
 def encoder_reading(
     true_angle: ArrayLike, offset: ArrayLike, config: TurntableSimConfig
 ) -> Array:
@@ -155,7 +173,8 @@ class TurntableStage:
         """At rest at encoder 0."""
         self.config = config
         self._rng = rng
-        self._index_error = 0.0
+        self._index_error = 0.0  # of the current (or last) stop
+        self._index_before = 0.0  # where the current move began
         self._start = config.zero_offset  # true angle where the current move began
         self._distance = 0.0
         self._elapsed = math.inf  # s into the current move (inf: long arrived)
@@ -179,14 +198,27 @@ class TurntableStage:
             return abs(self._decel[1]) / cfg.acceleration
         return float(move_time(self._distance, cfg.max_rate, cfg.acceleration))
 
+    def _index_now(self) -> float:
+        """The index error now: from the move's start to its stop in proportion to progress
+        (frozen by a stop())."""
+        if self._decel is not None:
+            return self._index_error
+        pos, _ = move_state(self._elapsed, self._distance, self.config.max_rate,
+                            self.config.acceleration)  # fmt: skip
+        return float(
+            index_error_during(pos, self._distance, self._index_before, self._index_error)
+        )
+
     def command(self, target: float) -> None:
-        """Move to an absolute encoder angle (rad); the true stop is off by a fresh index error.
+        """Move to an absolute encoder angle (rad); the true stop is off by a fresh index error,
+        which the encoder's error reaches over the move (no jump at the command).
 
         Raises:
             DeviceError: outside the limits or not finite.
         """
         check_target(target, self.config)
         start, _ = self._state()
+        self._index_before = self._index_now()
         self._index_error = float(self._rng.standard_normal()) * self.config.index_sigma
         self._start = start
         self._distance = target + self.config.zero_offset + self._index_error - start
@@ -197,6 +229,7 @@ class TurntableStage:
         """Decelerate at full acceleration to a stop where the table is."""
         pos, vel = self._state()
         if vel != 0.0:
+            self._index_error = self._index_before = self._index_now()  # where it stops
             self._decel, self._elapsed = (pos, vel), 0.0
 
     def update(self, dt: float) -> None:
@@ -224,7 +257,7 @@ class TurntableStage:
     @property
     def encoder_angle(self) -> float:
         """Encoder reading, rad."""
-        offset = self.config.zero_offset + self._index_error
+        offset = self.config.zero_offset + self._index_now()
         return float(encoder_reading(self.true_angle, offset, self.config))
 
     @property

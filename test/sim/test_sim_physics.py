@@ -175,6 +175,43 @@ def test_stage_kinematics_and_limits() -> None:
     assert not stage.busy and 0.0 < stage.true_angle < math.pi
 
 
+def test_the_encoder_reads_a_still_table_still_when_a_move_is_commanded() -> None:
+    """The index error changes over the move, not at the command: a command leaves the
+    encoder where it was until the table has moved (by about what it reads), the stop reads the
+    target exactly and the true stop is off by the fresh error. (The error was redrawn at the
+    command: the still table's reading jumped by ~0.007 deg at 0.005 deg sigma.)"""
+    cfg = TurntableSimConfig(max_rate=D(90), acceleration=D(180), index_sigma=D(0.005))
+    stage = TurntableStage(cfg, np.random.default_rng(4))
+    for target in (D(90), D(-30), D(60)):
+        before, true_before = stage.encoder_angle, stage.true_angle
+        stage.command(target)
+        assert stage.encoder_angle == before  # no time has passed: nothing moved
+        stage.update(0.002)  # 2 ms into the move: 0.00036 deg moved
+        moved = stage.true_angle - true_before
+        assert abs(stage.encoder_angle - before - moved) <= 0.05 * abs(moved)
+        stage.update(10.0)
+        assert stage.encoder_angle == pytest.approx(target, abs=1e-12)
+        assert abs(stage.true_angle - target) > 1e-9  # off by the fresh index error
+    stage.command(D(0.0))
+    stage.update(0.3)
+    stage.stop()  # the error where it stops stays while it decelerates and stands
+    stage.update(0.001)
+    offset = stage.true_angle - stage.encoder_angle
+    stage.update(5.0)
+    assert stage.true_angle - stage.encoder_angle == pytest.approx(offset, abs=1e-15)
+    # the batch physics: the recorded encoder leaves the stop by what the table moved
+    table = TurntableSimConfig(max_rate=D(90), acceleration=D(180), index_sigma=D(0.1))
+    run = FixRun(Rig(0.3, 0.6), GyroSimConfig(rate_hz=200.0), 1, turntable=table, record=True)
+    run.visit([D(180), D(90)], [1.0, 1.0], settle=0.0)
+    assert run.recording is not None
+    angle = run.recording.arrays()["angle"]
+    left = np.flatnonzero(np.abs(angle - D(180)) > 1e-12)
+    left = left[left > np.argmax(np.abs(angle - D(180)) <= 1e-12)][0]  # after the first stop
+    first_tick = 0.5 * D(180) * (1 / 200.0) ** 2  # the table moves this in the move's 1st tick
+    assert abs(angle[left] - D(180)) <= 1.01 * first_tick, math.degrees(angle[left] - D(180))
+    assert angle[-1] == pytest.approx(D(90), abs=1e-12)
+
+
 def test_ringing_is_seen_by_the_gyro_and_dies_out() -> None:
     table = TurntableSimConfig(max_rate=D(30), acceleration=D(60), ringing_amplitude=2e-5)
     run = FixRun(Rig(0.3, 0.6), GyroSimConfig(rate_hz=200.0), 1, turntable=table, record=True)
