@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from nfs_ros.core.types import JOINT_AT_REST, JOINT_IN_MOTION, JOINT_UNKNOWN, joint_motion
 from nfs_ros.errors import BagError
 
 _ENDIAN = {0: ">", 1: "<"}  # encapsulation kind CDR_BE / CDR_LE
@@ -178,21 +179,24 @@ def _seq_header(buf: bytes, body: int, p: int, end: int, fmt: str) -> tuple[int,
 
 def decode_joint_state(
     buf: bytes, start: int, end: int, topic: str, index: int, joint_name: str | None
-) -> tuple[float, float]:
-    """(stamp s, position) of one JointState: the joint named ``joint_name``, else position[0].
+) -> tuple[float, float, int]:
+    """(stamp s, position, motion) of one JointState: the joint named ``joint_name``, else
+    position[0]; motion is what its velocity says of the controller (core.types.joint_motion:
+    JOINT_UNKNOWN when the message has no velocity for it).
 
     Raises:
         BagError: invalid CDR, no position, or several joints and none named ``joint_name``.
     """
-    stamp, position, _ = _joint_state(buf, start, end, topic, index, joint_name)
-    return stamp, position
+    stamp, position, motion, _ = _joint_state(buf, start, end, topic, index, joint_name)
+    return stamp, position, motion
 
 
 def _joint_state(
     buf: bytes, start: int, end: int, topic: str, index: int, joint_name: str | None
-) -> tuple[float, float, tuple[int, int, int, int]]:
+) -> tuple[float, float, int, tuple[int, ...]]:
     """decode_joint_state, and the layout (offsets from the body): where the names begin, the
-    positions begin, the position read is and the positions end."""
+    positions begin, the position read is, the positions end, the velocities begin and the
+    velocity read is (-1: none)."""
     try:
         fmt = _ENDIAN[buf[start + 1]]
         body = start + 4
@@ -221,9 +225,21 @@ def _joint_state(
         if count == 0:
             raise BagError(f"message {index} on {topic}: JointState without a position")
         (position,) = struct.unpack_from(f"{fmt}d", buf, body + p + 8 * which)
+        values_end = p + 8 * count
+        speeds, v = _seq_header(buf, body, values_end, end, fmt)
+        velocity_at = -1
+        if speeds > which:
+            v = int(_align(v, 8))
+            velocity_at = v + 8 * which
+            if body + velocity_at + 8 > end:
+                raise struct.error("velocities beyond message")
+        velocity = (
+            struct.unpack_from(f"{fmt}d", buf, body + velocity_at)[0] if velocity_at >= 0 else None
+        )
     except (KeyError, IndexError, struct.error) as exc:
         raise _invalid("JointState", topic, index) from exc
-    return sec + nsec * 1e-9, position, (names_at, p, p + 8 * which, p + 8 * count)
+    layout = (names_at, p, p + 8 * which, values_end, v, velocity_at)
+    return sec + nsec * 1e-9, position, joint_motion(velocity), layout
 
 
 def decode_joint_states(
@@ -233,17 +249,20 @@ def decode_joint_states(
     topic: str,
     first_index: int,
     joint_name: str | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(stamps s, positions) of a batch of JointStates: :func:`decode_joint_state` of each.
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int8]]:
+    """(stamps s, positions, motions) of a batch of JointStates: :func:`decode_joint_state` of
+    each.
 
     Messages laid out as their group's first one (same frame_id length; joint names, position
-    count and padding the same bytes) are read with gathers; the others one by one.
+    and velocity counts and padding the same bytes) are read with gathers; the others one by
+    one.
 
     Raises:
         BagError: as decode_joint_state.
     """
     n = starts.size
     stamps, positions = np.empty(n), np.empty(n)
+    motions = np.empty(n, dtype=np.int8)
     try:
         stamp, after_name, endian = header_stamps(buf, starts, ends, "JointState", topic)
     except BagError:  # the one-by-one decoder says which message and why
@@ -257,22 +276,30 @@ def decode_joint_states(
             continue
         head = int(group[0])
         start = int(starts[head])
-        stamps[head], positions[head], (names_at, values_at, value_at, values_end) = _joint_state(
+        stamps[head], positions[head], motions[head], layout = _joint_state(
             buf, start, int(ends[head]), topic, first_index + head, joint_name
         )
-        same = ends[group] - starts[group] >= 4 + values_end
-        layout = _gather(arr, starts[group[same]] + 4 + names_at, values_at - names_at)
-        same[same] = np.all(layout == arr[start + 4 + names_at : start + 4 + values_at], axis=1)
+        names_at, values_at, value_at, values_end, velocities_at, velocity_at = layout
+        used_end = max(velocities_at, velocity_at + 8)
+        same = ends[group] - starts[group] >= 4 + used_end
+        for lo, hi in ((names_at, values_at), (values_end, velocities_at)):
+            bytes_ = _gather(arr, starts[group[same]] + 4 + lo, hi - lo)
+            same[same] = np.all(bytes_ == arr[start + 4 + lo : start + 4 + hi], axis=1)
         fast = group[same]
         stamps[fast] = stamp[fast]
         value = _gather(arr, starts[fast] + 4 + value_at, 8)
         positions[fast] = value.view(f"{endian}f8").ravel()
+        if velocity_at < 0:
+            motions[fast] = JOINT_UNKNOWN
+        else:
+            speed = _gather(arr, starts[fast] + 4 + velocity_at, 8).view(f"{endian}f8").ravel()
+            motions[fast] = np.where(speed == 0.0, JOINT_AT_REST, JOINT_IN_MOTION)
         alone[group[~same]] = True
     for i in np.flatnonzero(alone).tolist():
-        stamps[i], positions[i] = decode_joint_state(
+        stamps[i], positions[i], motions[i] = decode_joint_state(
             buf, int(starts[i]), int(ends[i]), topic, first_index + i, joint_name
         )
-    return stamps, positions
+    return stamps, positions, motions
 
 
 def decode_navsat_latitude(buf: bytes, start: int, end: int, topic: str, index: int) -> float:

@@ -76,6 +76,7 @@ class JointSeries:
     stamp: NDArray[np.float64]  # s
     log_time: NDArray[np.int64]  # ns
     position: NDArray[np.float64]  # rad
+    motion: NDArray[np.int8]  # what the velocity says of the controller (core.types.joint_motion)
 
 
 @dataclass(frozen=True, eq=False)
@@ -365,10 +366,10 @@ def read_bag(
                 quat=fields.orientation,
             )
         elif ch.msgtype == JOINT_STATE_TYPE:
-            stamp, position = decode_joint_states(
+            stamp, position, motion = decode_joint_states(
                 batch.buf, batch.starts, batch.ends, ch.topic, first, joint_name
             )
-            joints[key].add(stamp=stamp, log=batch.log_times, position=position)
+            joints[key].add(stamp=stamp, log=batch.log_times, position=position, motion=motion)
         elif ch.msgtype == NAV_SAT_FIX_TYPE:
             lat = [
                 decode_navsat_latitude(batch.buf, int(s), int(e), ch.topic, first + i)
@@ -430,8 +431,9 @@ def _assemble(
         elif info.msgtype == JOINT_STATE_TYPE:
             c = merged(joints, topic)
             joint_out[topic] = JointSeries(
-                topic, c.get("stamp"), c.get("log", np.int64), c.get("position")
-            )
+                topic, c.get("stamp"), c.get("log", np.int64), c.get("position"),
+                c.get("motion", np.int8),
+            )  # fmt: skip
         elif info.msgtype == NAV_SAT_FIX_TYPE:
             c = merged(navsat, topic)
             nav_out[topic] = NavSatSeries(topic, c.get("stamp"), c.get("latitude"))

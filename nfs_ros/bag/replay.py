@@ -231,7 +231,7 @@ def find_dwells(
     # counts what is stamped out of order (nfs_ros/core/stamps.py). Joint states first, then the
     # samples in bulk: segments stay open for samples until the streams pass them (the
     # segmenter's rule), and the dwells do not depend on how the samples are chunked.
-    segmenter.feed_joints(joints.stamp, joints.position)
+    segmenter.feed_joints(joints.stamp, joints.position, joints.motion)
     last_joint = segmenter.latest_joint_stamp
     if tilt_topic is not None and contents.imu[tilt_topic].stamp.size:
         topics["tilt"] = tilt_topic

@@ -1,12 +1,21 @@
 """Dwells found from the turntable angle: one rule for the live orchestrator and for replay.
 
 A stationary segment is a run of turntable joint states whose angle stays within ``tolerance`` of
-the segment's first angle. It starts at the stamp t_s of its first joint state and ends at the
-stamp t_e of its last one. Its dwell is every gyro (and tilt) sample stamped in [t_c, t_e], where
-t_c is where the data say the platform has settled (:class:`SettleTest`: the rate shows no more
-ringing than white noise would), and at the latest t_s + settle_time (an upper bound). Because
-live and replay feed this same class with the same stamped messages, a bag recorded by the
-orchestrator replays to the same dwells and the same fix.
+the segment's first angle, cut short where the controller accepts a move: a joint state whose
+velocity says the controller is in motion (nfs_ros's turntable: NaN while it answers BUSY)
+right after one at rest (0.0: IDLE) ends the segment on the state at rest, however little the
+table has moved yet (a poll that answers 1-5 ms into a move at 180 deg/s² sees 0.0001-0.002
+deg, often inside the tolerance, and the dwell would count the motion: up to 0.001 deg / T in
+its mean rate, 0.48 deg/h on a 7.5 s dwell). It starts at the stamp t_s of its first joint
+state (still by the angle, busy or not: a controller settles BUSY for a while after arriving)
+and ends at the stamp t_e of its last one. Joint states without a velocity (another driver, a
+bag recorded before the field) and moves commanded while the controller is still BUSY (no
+edge from rest to motion) fall back to the angle alone. Its dwell is every gyro (and tilt)
+sample stamped in [t_c, t_e], where t_c is where the data say the platform has settled
+(:class:`SettleTest`: the rate shows no more ringing than white noise would), and at the
+latest t_s + settle_time (an upper bound). Because live and replay feed this same class with
+the same stamped messages, a bag recorded by the orchestrator replays to the same dwells and
+the same fix.
 
 Samples may arrive before the joint state that covers them (different topics, different
 latencies): they wait in a bounded queue. A closed segment becomes a Dwell once the gyro stream
@@ -29,7 +38,7 @@ from nfs_ros.core.accumulator import DwellAccumulator
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.guards import Disturbance, DisturbanceCut, DisturbanceRule
 from nfs_ros.core.stamps import StampCheck
-from nfs_ros.core.types import Dwell
+from nfs_ros.core.types import JOINT_AT_REST, JOINT_IN_MOTION, JOINT_UNKNOWN, Dwell
 from nfs_ros.errors import EstimationError
 
 
@@ -481,6 +490,7 @@ class DwellSegmenter:
         self._pending_rates = _Queue()
         self._pending_tilt = _Queue()
         self._latest_joint: float | None = None
+        self._joint_at_rest = False  # the latest joint state said the controller is at rest
         self._latest_rate = -math.inf
         self._rate_spacing = math.inf  # least step between consecutive gyro stamps seen (s)
         self._latest_tilt: float | None = None  # None: no tilt stream seen
@@ -517,34 +527,44 @@ class DwellSegmenter:
 
     # -- input ------------------------------------------------------------------------------
 
-    def feed_joint(self, t: float, angle: float) -> None:
-        """A turntable joint state (stamp s, angle rad), in stamp order (the live path: no
-        arrays for one message)."""
+    def feed_joint(self, t: float, angle: float, motion: int = JOINT_UNKNOWN) -> None:
+        """A turntable joint state (stamp s, angle rad, what its velocity says of the controller:
+        core.types.joint_motion), in stamp order (the live path: no arrays for one message)."""
         if self._closed:
             raise SegmentationError("joint state fed after close()")
         if not (math.isfinite(t) and math.isfinite(angle)):
             raise SegmentationError(f"non-finite joint state t={t!r} angle={angle!r}")
         if self.stamps.joint.keep_one(t):
-            self._add_joints([float(t)], [float(angle)])
+            self._add_joints([float(t)], [float(angle)], [int(motion)])
 
-    def feed_joints(self, t: ArrayLike, angle: ArrayLike) -> None:
-        """Turntable joint states (stamps s, angles rad) in arrival order."""
+    def feed_joints(
+        self, t: ArrayLike, angle: ArrayLike, motion: ArrayLike | None = None
+    ) -> None:
+        """Turntable joint states (stamps s, angles rad, motions as in :meth:`feed_joint`, None:
+        all unknown) in arrival order."""
         if self._closed:
             raise SegmentationError("joint state fed after close()")
         ts = np.asarray(t, dtype=float).ravel()
         angles = np.asarray(angle, dtype=float).ravel()
-        if ts.shape != angles.shape:
-            raise ValueError("t and angle must have the same length")
+        motions = (
+            np.full(ts.shape, JOINT_UNKNOWN, dtype=np.int8)
+            if motion is None
+            else np.asarray(motion, dtype=np.int8).ravel()
+        )
+        if not ts.shape == angles.shape == motions.shape:
+            raise ValueError("t, angle and motion must have the same length")
         bad = np.flatnonzero(~(np.isfinite(ts) & np.isfinite(angles)))
         if bad.size:
             i = int(bad[0])
             raise SegmentationError(f"non-finite joint state t={ts[i]!r} angle={angles[i]!r}")
         keep = self.stamps.joint.keep(ts)
         if keep.any():
-            self._add_joints(ts[keep].tolist(), angles[keep].tolist())
+            self._add_joints(ts[keep].tolist(), angles[keep].tolist(), motions[keep].tolist())
 
-    def _add_joints(self, ts: list[float], angles: list[float]) -> None:
-        """Joint states that passed the stamp check, in order."""
+    def _add_joints(self, ts: list[float], angles: list[float], motions: list[int]) -> None:
+        """Joint states that passed the stamp check, in order: a segment goes on while the angle
+        stays within tolerance of its first, and ends before a state in motion that follows
+        one at rest (the controller accepted a move: the state at rest is the last still one)."""
         segments, tolerance = self._segments, self.tolerance
         # A segment closed shorter than this can never be a dwell (a dwell's duration is at
         # most twice its samples' span) nor worth a word: it is dropped, and its samples with
@@ -554,8 +574,11 @@ class DwellSegmenter:
         start = end = current = math.nan  # the open segment, while not built (opened None)
         if opened is not None:
             start, end, current = opened.t_start, opened.t_end, opened.angle
-        for ti, ai in zip(ts, angles, strict=True):
-            if abs(ai - current) <= tolerance:
+        resting = self._joint_at_rest  # the latest state fed was at rest
+        for ti, ai, mi in zip(ts, angles, motions, strict=True):
+            moved = resting and mi == JOINT_IN_MOTION  # a move began (the angle may not show it)
+            resting = mi == JOINT_AT_REST
+            if not moved and abs(ai - current) <= tolerance:
                 end = ti
                 continue
             if end - start >= shortest:  # NaN (no open segment) compares false
@@ -570,6 +593,7 @@ class DwellSegmenter:
             opened = self._new_segment(start, current)
             segments.append(opened)
         opened.t_end = end
+        self._joint_at_rest = resting
         self._latest_joint = ts[-1]
         self._drain_pending()
         self._finalize_ready()

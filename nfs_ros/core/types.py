@@ -17,6 +17,20 @@ from nfs_ros.core.units import (
 BUDGET_KEYS = ("noise", "drift", "scale_factor", "tilt", "indexing", "latitude")
 SCHEMES = ("two_position", "symmetric_two_position", "four_position", "multi_position", "adaptive")
 
+#: What a turntable joint state says of its controller, from JointState ``velocity`` (the
+#: segmenter ends a dwell on it, nfs_ros/core/segmenter.py): at rest (a velocity of exactly 0:
+#: nfs_ros's turntable while the controller answers IDLE), in motion (any other velocity, NaN
+#: included: nfs_ros's turntable while it answers BUSY, moving or settling), or unknown (no
+#: velocity: another driver, or a bag recorded before the field).
+JOINT_AT_REST, JOINT_IN_MOTION, JOINT_UNKNOWN = 1, 0, -1
+
+
+def joint_motion(velocity: float | None) -> int:
+    """JOINT_AT_REST, JOINT_IN_MOTION or JOINT_UNKNOWN for a joint's velocity (None: absent)."""
+    if velocity is None:
+        return JOINT_UNKNOWN
+    return JOINT_AT_REST if velocity == 0.0 else JOINT_IN_MOTION
+
 
 @dataclass(frozen=True)
 class Dwell:

@@ -2,7 +2,9 @@
 
 A poll thread asks the controller for its position (``get pos``) at ``poll_rate_hz``
 (``moving_poll_rate_hz`` while a move is under way, from the poll right after ``move abs``) and
-publishes every answer as a JointState (so ≥ 10 Hz and at every change). The
+publishes every answer as a JointState (so ≥ 10 Hz and at every change), its ``velocity[0]``
+0.0 when the controller answered IDLE and NaN (not measured) while it answers BUSY (moving, or
+settling after arrival): the dwell before a move ends on the last IDLE state. The
 ``turntable/rotate`` service (nfs_interfaces/srv/Rotate) refuses NaN/inf and targets outside the
 limits with a clear message, sends ``move abs``, and watches the polled state until the encoder
 angle is within tolerance (success), the controller raises a fault flag, the table stops short,
@@ -302,7 +304,10 @@ class Turntable(SerialDriverNode):
                 else:
                     self.diagnostics.set_state(OK, "busy" if reply.busy else "idle")
             if self.active and self._pub is not None:  # in the lock: published in stamp order
-                self._pub.publish(joint_state(cfg.joint_name, state.angle, stamp_ns))
+                # velocity: 0.0 while the controller answers IDLE, NaN (not measured) while
+                # BUSY: the dwell before a move ends on the last IDLE state (core/segmenter.py)
+                speed = math.nan if state.busy else 0.0
+                self._pub.publish(joint_state(cfg.joint_name, state.angle, stamp_ns, speed))
 
     def _poll_loop(self) -> None:
         cfg = self.config

@@ -13,6 +13,7 @@ import numpy as np
 
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.core.types import JOINT_UNKNOWN
 from nfs_ros.orchestration.requests import FixRequest
 
 #: s over which a stream's arrival rate is judged (diagnostics and the gyro-rate guard)
@@ -103,8 +104,11 @@ class FixRun:
         #: the first joint state stamped at or after this ends the last dwell (freeze_stamp)
         self.end_at: float | None = None
         # joint states kept from the segmenter and the bag while a stop is confirmed (None: fed
-        # at once): (stamp, angle, the message to record as (topic, data, log_time_ns) or None)
-        self.held_joints: list[tuple[float, float, tuple[str, bytes, int] | None]] | None = None
+        # at once): (stamp, angle, the message to record as (topic, data, log_time_ns) or None,
+        # motion as core.types.joint_motion)
+        self.held_joints: list[tuple[float, float, tuple[str, bytes, int] | None, int]] | None = (
+            None
+        )
 
     def record(self, topic: str, data: bytes, stamp: float, log_time_ns: int) -> None:
         if self.recorder is not None and (self.freeze_stamp is None or stamp <= self.freeze_stamp):
@@ -134,17 +138,22 @@ class FixRun:
         self.max_tilt = max(self.max_tilt, abs(roll), abs(pitch))
 
     def on_joint(
-        self, t: float, angle: float, message: tuple[str, bytes, int] | None = None
+        self,
+        t: float,
+        angle: float,
+        message: tuple[str, bytes, int] | None = None,
+        motion: int = JOINT_UNKNOWN,
     ) -> None:
-        """A joint state, and the message to record for it (topic, data, log_time_ns)."""
+        """A joint state, the message to record for it (topic, data, log_time_ns) and what its
+        velocity says of the controller (core.types.joint_motion)."""
         if self.freeze_stamp is not None:  # the last dwell is over: later moves are not ours
             return
         if self.held_joints is not None:
-            self.held_joints.append((t, angle, message))
+            self.held_joints.append((t, angle, message, motion))
             return
         if message is not None:
             self.record(message[0], message[1], t, message[2])
-        self.segmenter.feed_joint(t, angle)
+        self.segmenter.feed_joint(t, angle, motion)
         if self.end_at is not None and t >= self.end_at:
             self.freeze_stamp = t  # the last dwell ends on the first state at or after end_at
 
@@ -159,8 +168,9 @@ class FixRun:
     def release_joints(self) -> None:
         """Record and feed the joint states held (call under ``lock``)."""
         held, self.held_joints = self.held_joints, None
-        for t, _angle, message in held or []:
+        for t, _angle, message, _motion in held or []:
             if message is not None:
                 self.record(message[0], message[1], t, message[2])
         if held:
-            self.segmenter.feed_joints([t for t, _, _ in held], [a for _, a, _ in held])
+            stamps, angles, _, motions = zip(*held, strict=True)
+            self.segmenter.feed_joints(stamps, angles, motions)

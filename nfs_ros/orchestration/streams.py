@@ -20,6 +20,7 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu, JointState, NavSatFix
 
 from nfs_ros.bag.cdr import decode_imu
+from nfs_ros.core.types import joint_motion
 from nfs_ros.errors import BagError, EstimationError
 from nfs_ros.nodes.convert import roll_pitch_from_quaternion
 from nfs_ros.nodes.qos import STREAM_QOS
@@ -208,6 +209,8 @@ class StreamInputs:
             return
         t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
         angle = float(msg.position[0])
+        # what the controller said (the dwell before a move ends on it), as replay decodes it
+        motion = joint_motion(float(msg.velocity[0]) if len(msg.velocity) else None)
         self._latest_joint_angle = angle
         run = self.run
         if run is None:
@@ -216,7 +219,8 @@ class StreamInputs:
             if run.freeze_stamp is not None:
                 return
             try:
-                run.on_joint(t, angle, (self.joint_sub.topic_name, data, time.time_ns()))
+                message = (self.joint_sub.topic_name, data, time.time_ns())
+                run.on_joint(t, angle, message, motion)
             except EstimationError as exc:
                 run.fail(str(exc))
 

@@ -16,6 +16,7 @@ from nfs_ros.bag.cdr import (
     encode_imu,
 )
 from nfs_ros.bag.typestore import IMU_TYPE, JOINT_STATE_TYPE, NAV_SAT_FIX_TYPE, nfs_typestore
+from nfs_ros.core.types import joint_motion
 from nfs_ros.errors import BagError
 
 TS: Any = nfs_typestore()
@@ -94,7 +95,7 @@ def test_joint_state_matches_rosbags(frame: str, names: list[str]) -> None:
     )
     raw = bytes(TS.serialize_cdr(msg, JOINT_STATE_TYPE))
     buf = b"\0" + raw
-    stamp, position = decode_joint_state(buf, 1, len(buf), "/j", 0, "nfs_turntable_joint")
+    stamp, position, _ = decode_joint_state(buf, 1, len(buf), "/j", 0, "nfs_turntable_joint")
     expected = positions[names.index("nfs_turntable_joint")] if len(names) > 1 else positions[0]
     assert stamp == 12 + 500e-9
     assert position == expected
@@ -110,18 +111,24 @@ def test_a_batch_of_joint_states_is_rosbags_message_by_message() -> None:
     for i in range(60):
         frame, names = layouts[int(rng.integers(0, len(layouts)))] if i > 3 else layouts[i]
         positions = rng.standard_normal(len(names))
+        # velocities: none (unknown), the turntable's (0.0 at rest, NaN in motion), or fewer
+        # than the joints (the turntable's missing: unknown)
+        kind = int(rng.integers(0, 4)) if i > 3 else 0
+        size = len(names) - (kind == 3)
+        speeds = np.full(size if kind else 0, np.nan if kind == 2 else 0.0)
         msg = T[JOINT_STATE_TYPE](
-            _header(frame, 100 + i, 7 * i), names, positions, np.array([]), np.array([])
+            _header(frame, 100 + i, 7 * i), names, positions, speeds, np.array([])
         )
         raws.append(bytes(TS.serialize_cdr(msg, JOINT_STATE_TYPE)))
         which = names.index("nfs_turntable_joint") if len(names) > 1 else 0
-        want.append((100 + i + 7 * i * 1e-9, positions[which]))
+        motion = joint_motion(float(speeds[which]) if speeds.size > which else None)
+        want.append((100 + i + 7 * i * 1e-9, positions[which], motion))
     ends = np.cumsum([len(r) for r in raws])
     starts = ends - [len(r) for r in raws]
-    stamps, positions = decode_joint_states(
+    stamps, positions, motions = decode_joint_states(
         b"".join(raws), starts, ends, "/j", 0, "nfs_turntable_joint"
     )
-    assert list(zip(stamps.tolist(), positions.tolist(), strict=True)) == want
+    assert list(zip(stamps.tolist(), positions.tolist(), motions.tolist(), strict=True)) == want
     cut = ends.copy()
     cut[7] = starts[7] + 24  # message 7 ends inside its joint names
     with pytest.raises(BagError, match="message 7 on /j"):  # a bad one is still named

@@ -22,6 +22,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.core.types import joint_motion
 from nfs_ros.nodes.convert import stamp_from_ns, tilt_from_imu
 from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
 from nfs_ros.nodes.turntable import Turntable
@@ -314,3 +316,55 @@ def test_a_move_is_polled_fast_and_bounded_by_fresh_still_states(
     moving = sorted(t for t, p in states if max(still) <= t <= arrived)
     spacing = float(np.median(np.diff(moving)))
     assert spacing < 0.75 * 0.1, spacing  # at the idle 10 Hz it would be 0.1 s
+
+
+def test_a_dwell_before_a_move_ends_before_the_move_began(
+    ros_context: Any, spinning_executor: Any, tmp_path: Path
+) -> None:
+    """The segmenter over the turntable's joint states (the orchestrator's rule, live and
+    replay) ends each dwell before the stage received its move, so no sample of the motion is
+    counted. The stage accelerates slowly here (20 deg/s²: 0.001 deg, the tolerance, after 10
+    ms): the poll right after `move abs` answers inside the tolerance, and by the angle alone
+    the dwell ran to that poll's stamp, after the move began. (No index error: the simulator
+    once made the encoder jump by it at the command, which hid this.)"""
+    params = SimParams(
+        turntable__index_sigma_deg=0.0,
+        turntable__max_rate_deg_per_s=90.0,
+        turntable__acceleration_deg_per_s2=20.0,
+        turntable__settle_time=0.05,
+    )
+    with SimRig(params, tmp_path) as rig:
+        world, commanded = rig.world, []
+        command = world.command_turntable
+
+        def command_and_note(target: float) -> None:  # the move begins here (node clock)
+            commanded.append(time.time_ns() * 1e-9)
+            command(target)
+
+        world.command_turntable = command_and_note  # type: ignore[method-assign]
+        node = Turntable(context=ros_context, parameter_overrides=_params(rig.turntable.path))
+        probe = Node("probe_dwell", context=ros_context)
+        client = probe.create_client(Rotate, "turntable/rotate")
+        joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
+        spinning_executor.add(node, probe)
+        try:
+            assert node.start()
+            for target in (1.0, 2.0):
+                time.sleep(0.4)  # a dwell
+                assert _call(probe, client, math.radians(target)).success
+        finally:
+            node.destroy_node()
+            probe.destroy_node()
+    states = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[0],
+               joint_motion(m.velocity[0] if len(m.velocity) else None))
+              for m in list(joints.messages)]  # fmt: skip
+    t, angle, motion = (np.array(x) for x in zip(*states, strict=True))
+    segmenter = DwellSegmenter(settle_time=0.1, tolerance=math.radians(1e-3), min_dwell=0.2)
+    segmenter.feed_joints(t, angle, motion)
+    gyro_t = np.arange(t[0], t[-1], 0.001)  # a 1 kHz gyro's stamps (the node clock)
+    segmenter.feed_rates(gyro_t, np.zeros_like(gyro_t))
+    segmenter.close()
+    ends = [d.t_end for d in segmenter.dwells][:2]  # the dwells before the 2 moves
+    assert len(ends) == len(commanded) == 2, (ends, commanded)
+    for end, began in zip(ends, commanded, strict=True):
+        assert end < began, f"the dwell counts {(end - began) * 1e3:.2f} ms of the move"

@@ -10,6 +10,7 @@ import pytest
 
 from nfs_ros.core.guards import DisturbanceRule
 from nfs_ros.core.segmenter import DwellSegmenter, SegmentationError
+from nfs_ros.core.types import JOINT_AT_REST, JOINT_IN_MOTION
 
 SETTLE = 0.5
 
@@ -229,3 +230,74 @@ def test_non_finite_joint_state_is_refused() -> None:
     segmenter = DwellSegmenter(settle_time=SETTLE)
     with pytest.raises(SegmentationError, match="non-finite"):
         segmenter.feed_joint(0.0, math.nan)
+
+
+def _stop_and_go(
+    motions: tuple[int, int, int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A stop after a move (0.2 s busy settling, then idle at 20 Hz), the move's command at 4.0
+    s (the still state stamped there), its first poll 3 ms in: 0.81e-3 deg moved at 180
+    deg/s², inside the 1e-3 deg tolerance; then polls every 10 ms as it accelerates. The
+    motions are those of the states settling, still and moving (a real stage's BUSY/IDLE)."""
+    settling, still, moving = motions
+    acc = math.radians(180.0)
+    t_joint = np.concatenate((np.arange(0.0, 4.0, 0.05), [4.0], 4.003 + np.arange(20) * 0.01))
+    since = np.clip(t_joint - 4.0, 0.0, None)
+    angle = 0.5 * acc * since**2
+    motion = np.where(t_joint < 0.2, settling, np.where(t_joint <= 4.0, still, moving))
+    t_rate = np.arange(0.0, 4.2, 0.001)
+    rate = 1e-5 + acc * np.clip(t_rate - 4.0, 0.0, None)  # the gyro senses the motion
+    return t_joint, angle, motion, t_rate, rate
+
+
+@pytest.mark.parametrize("arrival", ["replay", "live"])
+def test_a_dwell_ends_on_the_last_idle_state_before_a_move_inside_the_tolerance(
+    arrival: str,
+) -> None:
+    """The controller's BUSY after IDLE (the JointState velocity's motion) ends the dwell on
+    the still state however little the first poll of the move shows; the dwell still starts at
+    the first still state though the controller settles BUSY there. By the angle alone the
+    dwell would run to 4.003 s and count the 3 ms of motion (here 0.81e-3 deg: its mean rate
+    off by 0.81e-3 deg / 3.7 s = 0.8 deg/h)."""
+    t_joint, angle, motion, t_rate, rate = _stop_and_go(
+        (JOINT_IN_MOTION, JOINT_AT_REST, JOINT_IN_MOTION)
+    )
+    segmenter = DwellSegmenter(settle_time=0.3, tolerance=math.radians(1e-3))
+    if arrival == "replay":
+        segmenter.feed_joints(t_joint, angle, motion)
+    else:
+        for t, a, m in zip(t_joint.tolist(), angle.tolist(), motion.tolist(), strict=True):
+            segmenter.feed_joint(t, a, m)
+            segmenter.feed_rates(*(x[(t_rate > t - 0.05) & (t_rate <= t)] for x in (t_rate, rate)))
+    if arrival == "replay":
+        segmenter.feed_rates(t_rate, rate)
+    segmenter.close()
+    (dwell,) = segmenter.dwells
+    assert dwell.t_start == pytest.approx(0.3) and dwell.t_end <= 4.0 + 1e-12
+    assert dwell.mean_rate == pytest.approx(1e-5, rel=1e-9)
+    # by the angle alone (no velocity in the joint states): the old rule, motion counted
+    plain = DwellSegmenter(settle_time=0.3, tolerance=math.radians(1e-3))
+    plain.feed_joints(t_joint, angle)
+    plain.feed_rates(t_rate, rate)
+    plain.close()
+    assert plain.dwells[0].t_end > 4.002 and plain.dwells[0].mean_rate > 1.01e-5
+
+
+def test_a_move_commanded_while_the_controller_settles_falls_back_to_the_angle() -> None:
+    """No IDLE state before the move (commanded while still BUSY from the arrival): no edge,
+    the angle rule ends the dwell; and a dwell all at rest is not cut anywhere."""
+    t_joint, angle, motion, t_rate, rate = _stop_and_go(
+        (JOINT_IN_MOTION, JOINT_IN_MOTION, JOINT_IN_MOTION)
+    )
+    segmenter = DwellSegmenter(settle_time=0.3, tolerance=math.radians(1e-3))
+    segmenter.feed_joints(t_joint, angle, motion)
+    segmenter.feed_rates(t_rate, rate)
+    segmenter.close()
+    assert [d.t_end for d in segmenter.dwells] == [pytest.approx(4.003)]
+    resting = DwellSegmenter(settle_time=0.3, tolerance=math.radians(1e-3))
+    resting.feed_joints(t_joint[:81], angle[:81], np.full(81, JOINT_AT_REST))
+    resting.feed_rates(t_rate[t_rate <= 4.0], rate[t_rate <= 4.0])
+    resting.close()
+    assert [(d.t_start, d.t_end) for d in resting.dwells] == [
+        (pytest.approx(0.3), pytest.approx(4.0))
+    ]
