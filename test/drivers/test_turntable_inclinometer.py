@@ -281,6 +281,19 @@ def test_inclinometer_stamps_are_evenly_spaced_and_a_missing_report_leaves_a_gap
         assert sum(round(step / period) for step in steps) == len(steps) + 1
 
 
+def _table_and_probe(
+    ros_context: Any, executor: Any, port: str, **params: Any
+) -> tuple[Turntable, Node, Any, Collector]:
+    """A turntable node on ``port`` and a probe node with its Rotate client and a collector of
+    the joint states, both spinning (destroy them in the test)."""
+    node = Turntable(context=ros_context, parameter_overrides=_params(port, **params))
+    probe = Node("probe_table", context=ros_context)
+    client = probe.create_client(Rotate, "turntable/rotate")
+    joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
+    executor.add(node, probe)
+    return node, probe, client, joints
+
+
 def test_a_move_is_polled_fast_and_bounded_by_fresh_still_states(
     ros_context: Any, spinning_executor: Any, rig: SimRig
 ) -> None:
@@ -288,16 +301,10 @@ def test_a_move_is_polled_fast_and_bounded_by_fresh_still_states(
     idle rate 10 Hz), and a still state is published after the request arrived, just before the
     motion: the dwells on either side end and start on these states. (A loaded host stretches
     each poll's round trip, so the spacing is compared with the idle period, not with 10 ms.)"""
-    node = Turntable(
-        context=ros_context,
-        parameter_overrides=_params(
-            rig.turntable.path, poll_rate_hz=10.0, moving_poll_rate_hz=100.0
-        ),
-    )
-    probe = Node("probe_fast", context=ros_context)
-    client = probe.create_client(Rotate, "turntable/rotate")
-    joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
-    spinning_executor.add(node, probe)
+    node, probe, client, joints = _table_and_probe(
+        ros_context, spinning_executor, rig.turntable.path, poll_rate_hz=10.0,
+        moving_poll_rate_hz=100.0,
+    )  # fmt: skip
     try:
         assert node.start()
         assert joints.wait_for(lambda m: len(m) >= 3)
@@ -342,11 +349,9 @@ def test_a_dwell_before_a_move_ends_before_the_move_began(
             command(target)
 
         world.command_turntable = command_and_note  # type: ignore[method-assign]
-        node = Turntable(context=ros_context, parameter_overrides=_params(rig.turntable.path))
-        probe = Node("probe_dwell", context=ros_context)
-        client = probe.create_client(Rotate, "turntable/rotate")
-        joints = Collector(probe, JointState, "turntable/joint_states", sensor_qos=False)
-        spinning_executor.add(node, probe)
+        node, probe, client, joints = _table_and_probe(
+            ros_context, spinning_executor, rig.turntable.path
+        )
         try:
             assert node.start()
             for target in (1.0, 2.0):
