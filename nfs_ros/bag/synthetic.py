@@ -31,7 +31,7 @@ from nfs_ros.bag.typestore import (
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.estimators import solve
 from nfs_ros.core.schemes import plan
-from nfs_ros.core.types import Fix, vehicle_azimuths
+from nfs_ros.core.types import JOINT_AT_REST, Fix, vehicle_azimuths
 from nfs_ros.core.units import azimuth_to_yaw_enu
 from nfs_ros.sim.physics import (
     DEFAULT_TURNTABLE,
@@ -107,6 +107,7 @@ class Streams:
     rate: NDArray[np.float64]
     joint_ns: NDArray[np.int64]
     angle: NDArray[np.float64]
+    motion: NDArray[np.int8]  # the controller's, core.types.joint_motion
     tilt_ns: NDArray[np.int64]
     roll: NDArray[np.float64]
     pitch: NDArray[np.float64]
@@ -142,6 +143,7 @@ def simulate_streams(spec: SyntheticFix) -> Streams:
         rate=rec["rate"],
         joint_ns=ns(rec["joint_t"]),
         angle=rec["angle"],
+        motion=rec["motion"].astype(np.int8),
         tilt_ns=ns(rec["tilt_t"]),
         roll=rec["roll"],
         pitch=rec["pitch"],
@@ -193,12 +195,14 @@ def _stamp(ts: Any, ns: int) -> Any:
 def _joint_messages(ts: Any, streams: Streams) -> list[bytes]:
     t = ts.types
     out = []
-    for ns, angle in zip(streams.joint_ns.tolist(), streams.angle.tolist(), strict=True):
+    rows = zip(streams.joint_ns.tolist(), streams.angle.tolist(), streams.motion.tolist(),
+               strict=True)  # fmt: skip
+    for ns, angle, motion in rows:
         msg = t[JOINT_STATE_TYPE](
             t["std_msgs/msg/Header"](_stamp(ts, ns), "turntable_base"),
             ["nfs_turntable_joint"],
             np.array([angle]),
-            np.array([0.0]),
+            np.array([0.0 if motion == JOINT_AT_REST else math.nan]),  # as the turntable does
             np.array([], dtype=np.float64),
         )
         out.append(bytes(ts.serialize_cdr(msg, JOINT_STATE_TYPE)))
@@ -227,7 +231,10 @@ def live_fix(spec: SyntheticFix, streams: Streams, params: OrchestratorConfig) -
     seg = DwellSegmenter.for_config(params)
     events: list[tuple[int, int, float, float]] = []
     events += [(int(n), 1, r, 0.0) for n, r in zip(streams.gyro_ns, streams.rate, strict=True)]
-    events += [(int(n), 0, a, 0.0) for n, a in zip(streams.joint_ns, streams.angle, strict=True)]
+    events += [
+        (int(n), 0, a, float(m))
+        for n, a, m in zip(streams.joint_ns, streams.angle, streams.motion, strict=True)
+    ]
     events += [
         (int(n), 2, r, p)
         for n, r, p in zip(streams.tilt_ns, streams.roll, streams.pitch, strict=True)
@@ -236,7 +243,7 @@ def live_fix(spec: SyntheticFix, streams: Streams, params: OrchestratorConfig) -
     for ns, kind, a, b in events:
         t = (ns // 1_000_000_000) + (ns % 1_000_000_000) * 1e-9  # the orchestrator's stamp
         if kind == 0:
-            seg.feed_joint(t, a)
+            seg.feed_joint(t, a, int(b))
         elif kind == 1:
             seg.feed_rate(t, a)
         else:

@@ -84,7 +84,7 @@ class RecordingFeed:
         rec = self.run.recording
         assert rec is not None
         for i in range(self.done, len(rec.gyro_t)):
-            self.segmenter.feed_joints(rec.joint_t[i], rec.angle[i])
+            self.segmenter.feed_joints(rec.joint_t[i], rec.angle[i], rec.motion[i])
             if i < len(rec.tilt_t):
                 self.segmenter.feed_tilts(rec.tilt_t[i], rec.roll[i], rec.pitch[i])
             self.segmenter.feed_rates(rec.gyro_t[i], rec.rate[i])
@@ -97,7 +97,7 @@ def _replayed(run: FixRun, config: OrchestratorConfig) -> list[Dwell]:
     assert rec is not None
     a = rec.arrays()
     segmenter = DwellSegmenter.for_config(config)
-    segmenter.feed_joints(a["joint_t"], a["angle"])
+    segmenter.feed_joints(a["joint_t"], a["angle"], a["motion"])
     segmenter.feed_tilts(a["tilt_t"], a["roll"], a["pitch"])
     segmenter.feed_rates(a["gyro_t"], a["rate"])
     segmenter.close()
@@ -170,7 +170,7 @@ def one_fix(
             settle_block_time=config.settle_block_time,
             settle_variance_ratio=config.settle_variance_ratio,
         )
-        plain.feed_joints(a["joint_t"], a["angle"])
+        plain.feed_joints(a["joint_t"], a["angle"], a["motion"])
         plain.feed_tilts(a["tilt_t"], a["roll"], a["pitch"])
         plain.feed_rates(a["gyro_t"], a["rate"])
         plain.close()

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from nfs_ros.core.accumulator import DwellAccumulator
 from nfs_ros.core.schemes import PlannedPosition, plan
-from nfs_ros.core.types import Dwell
+from nfs_ros.core.types import JOINT_AT_REST, JOINT_IN_MOTION, Dwell
 from nfs_ros.errors import ConfigError
 from nfs_ros.sim import frames
 from nfs_ros.sim.noise import GyroNoise, GyroSimConfig
@@ -249,6 +249,9 @@ class Recording:
     rate: list[Array] = field(default_factory=list)
     joint_t: list[Array] = field(default_factory=list)
     angle: list[Array] = field(default_factory=list)
+    #: per joint state, the controller's BUSY/IDLE as the turntable publishes it
+    #: (core.types.joint_motion: in motion from the move's start to settle_time after arrival)
+    motion: list[NDArray[np.int8]] = field(default_factory=list)
     tilt_t: list[Array] = field(default_factory=list)
     roll: list[Array] = field(default_factory=list)
     pitch: list[Array] = field(default_factory=list)
@@ -430,7 +433,10 @@ class FixRun:
                 for x, b, o in zip((roll, pitch), self._tilt_bias, offset, strict=True)
             )
         if self.recording is not None:
-            self._record(t_abs, rate[0], encoder[0], float(arrive[0]), tilt_idx, roll[0], pitch[0])
+            self._record(
+                t_abs, rate[0], encoder[0], float(arrive[0]), bool(distance[0] != 0.0),
+                tilt_idx, roll[0], pitch[0],
+            )  # fmt: skip
         rows = np.arange(self.runs)[:, None]
         window = first[:, None] + np.arange(m)
         tilt_roll = tilt_pitch = None
@@ -456,23 +462,30 @@ class FixRun:
         rate: Array,
         encoder: Array,
         arrive: float,
+        moved: bool,
         tilt_idx: NDArray[np.int64] | None,
         roll: Array,
         pitch: Array,
     ) -> None:
+        """Keep a slot's streams; ``arrive`` s into it the move (if ``moved``) ends."""
         rec = self.recording
         assert rec is not None
         k0 = round(t[0] / self.gyro.dt)
         i = np.arange(t.size)
+        tau = i * self.gyro.dt
         # every tick while moving (the encoder changes), then the joint rate, and the last tick
-        moving = i * self.gyro.dt <= arrive
+        moving = tau <= arrive
         on_grid = (k0 + i) % self._joint_div == 0
         keep = moving | on_grid
         keep[-1] = True
+        # the controller: BUSY from the move's start (the state at its first tick is the still
+        # one polled with `move abs`) to settle_time after arrival, IDLE otherwise
+        busy = (tau > 0.0) & (tau < arrive + self.table.settle_time) & moved
         rec.gyro_t.append(t)
         rec.rate.append(rate)
         rec.joint_t.append(t[keep])
         rec.angle.append(encoder[keep])
+        rec.motion.append(np.where(busy[keep], JOINT_IN_MOTION, JOINT_AT_REST).astype(np.int8))
         if tilt_idx is not None:
             rec.tilt_t.append(t[tilt_idx])
             rec.roll.append(roll)

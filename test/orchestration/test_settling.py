@@ -25,8 +25,8 @@ def _segment(ringing_deg: float, grade: str = "dsp1760", seed: int = 0) -> tuple
     assert run.recording is not None
     a = run.recording.arrays()
     segmenter = DwellSegmenter(settle_time=BOUND, settle_from_data=True, min_dwell=1.0)
-    for t, angle in zip(a["joint_t"], a["angle"], strict=True):
-        segmenter.feed_joint(float(t), float(angle))
+    for t, angle, motion in zip(a["joint_t"], a["angle"], a["motion"], strict=True):
+        segmenter.feed_joint(float(t), float(angle), int(motion))
     segmenter.feed_rates(a["gyro_t"], a["rate"])
     segmenter.close()
     moving = np.flatnonzero(np.abs(np.diff(a["angle"])) > 1e-5)
@@ -88,7 +88,7 @@ def _short_dwells(noise_after_window: bool, rate_hz: float) -> float:
         settle_time=BOUND, settle_from_data=True, min_dwell=0.5,
         noise_after_settle_window=noise_after_window,
     )  # fmt: skip
-    segmenter.feed_joints(a["joint_t"], a["angle"])
+    segmenter.feed_joints(a["joint_t"], a["angle"], a["motion"])
     segmenter.feed_rates(a["gyro_t"], a["rate"])
     segmenter.close()
     dwells = segmenter.dwells  # every one after a move (the rig starts at 0°, no samples)
@@ -136,7 +136,7 @@ def _settle_and_residual(
         settle_time=BOUND, settle_from_data=True, min_dwell=0.5, settle_block_time=block_time,
         settle_variance_ratio=ratio,
     )  # fmt: skip
-    segmenter.feed_joints(joint_t[seen], a["angle"][seen])
+    segmenter.feed_joints(joint_t[seen], a["angle"][seen], a["motion"][seen])
     segmenter.feed_rates(t, a["rate"])
     segmenter.close()
     assert len(segmenter.dwells) == stops == arrivals.size

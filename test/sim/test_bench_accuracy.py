@@ -42,14 +42,14 @@ def test_the_runs_dwells_are_what_the_segmenter_finds_in_its_streams() -> None:
     rec = run.recording.arrays()
     seg = DwellSegmenter(settle_time=2.0)
     events = sorted(
-        [(t, 0, a, 0.0) for t, a in zip(rec["joint_t"], rec["angle"], strict=True)]
+        [(t, 0, a, m) for t, a, m in zip(rec["joint_t"], rec["angle"], rec["motion"], strict=True)]
         + [(t, 1, r, 0.0) for t, r in zip(rec["gyro_t"], rec["rate"], strict=True)]
         + [(t, 2, r, p) for t, r, p in zip(rec["tilt_t"], rec["roll"], rec["pitch"], strict=True)],
         key=lambda e: (e[0], e[1]),
     )
     for t, kind, a, b in events:
         if kind == 0:
-            seg.feed_joint(t, a)
+            seg.feed_joint(t, a, int(b))
         elif kind == 1:
             seg.feed_rate(t, a)
         else:

@@ -12,6 +12,8 @@ import allantools
 import numpy as np
 import pytest
 
+from nfs_ros.core.segmenter import DwellSegmenter
+from nfs_ros.core.types import JOINT_IN_MOTION
 from nfs_ros.errors import DeviceError
 from nfs_ros.sim import frames
 from nfs_ros.sim.physics import (
@@ -210,6 +212,35 @@ def test_the_encoder_reads_a_still_table_still_when_a_move_is_commanded() -> Non
     first_tick = 0.5 * D(180) * (1 / 200.0) ** 2  # the table moves this in the move's 1st tick
     assert abs(angle[left] - D(180)) <= 1.01 * first_tick, math.degrees(angle[left] - D(180))
     assert angle[-1] == pytest.approx(D(90), abs=1e-12)
+
+
+def test_a_recording_says_busy_over_each_move_and_its_dwells_count_none_of_it() -> None:
+    """The recorded joint states carry the controller's BUSY/IDLE as the turntable publishes
+    them (in motion from a move's first tick to settle_time after arrival): the segmenter fed a
+    recording ends each dwell at the move's start, where by the angle alone it counts the move's
+    first ticks (the encoder moves less than the 0.001 deg tolerance in 3 ms at 180 deg/s²)."""
+    table = TurntableSimConfig(max_rate=D(90), acceleration=D(180), settle_time=0.2)
+    run = FixRun(Rig(0.3, 0.6), GyroSimConfig(rate_hz=1000.0), 1, turntable=table, record=True)
+    run.visit([0.0, D(90), D(180)], [1.0, 1.0, 1.0], settle=0.3)
+    assert run.recording is not None
+    rec, a = run.recording, run.recording.arrays()
+    starts = [float(t[0]) for t in rec.gyro_t[1:]]  # each move's start (still at its 1st tick)
+    arrivals = [s + float(move_time(D(90), D(90), D(180))) for s in starts]
+    busy = a["motion"] == JOINT_IN_MOTION
+    for start, arrival in zip(starts, arrivals, strict=True):
+        span = (a["joint_t"] > start + 1e-9) & (a["joint_t"] < arrival + 0.2 - 1e-9)
+        assert busy[span].all() and span.any()
+    assert not busy[a["joint_t"] <= starts[0]].any()  # no move to the first position
+    for motion, counts_the_move in ((a["motion"], False), (None, True)):
+        segmenter = DwellSegmenter(settle_time=0.3, tolerance=D(1e-3))
+        segmenter.feed_joints(a["joint_t"], a["angle"], motion)
+        segmenter.feed_rates(a["gyro_t"], a["rate"])
+        segmenter.close()
+        ends = [d.t_end for d in segmenter.dwells][:2]
+        assert len(ends) == 2
+        assert all(end > start for end, start in zip(ends, starts, strict=True)) is (
+            counts_the_move
+        ), (ends, starts)
 
 
 def test_ringing_is_seen_by_the_gyro_and_dies_out() -> None:
