@@ -4,7 +4,7 @@ Offline (default): RUNS simulated fixes through the sample-level physics (sim.ph
 every source of `bench accuracy`'s all-sources setting, KVH grade) and the replay path
 (DwellSegmenter.for_config fed with the recorded streams, core.estimators.solve), with BUMPS
 bumps of BUMP_DEG_S °/s (random sign, 0.1-0.5 s) at random times inside the planned dwells. The
-dwells are extended as the live sequence does (nfs_ros/orchestration/sequence.py: a dwell goes
+dwells are extended as the live sequence does (nfs_ros/orchestration/steps.py: a dwell goes
 on until it counts its planned time without the cut spans; more than disturbance.retries cuts
 in one dwell fails the fix). Side by side, from the same seeds:
 - ``quiet``: the same fixes without bumps (the reference);

@@ -2,7 +2,7 @@
 
 Each fix runs the orchestrator's own decisions (core.demand.DemandPlanner: coarse stops, fine
 legs re-planned from the heading so far, the predicted σ looked at every CHECK_PERIOD s of
-measuring, as nfs_ros/orchestration/sequence.py does live) over the physics world
+measuring, as nfs_ros/orchestration/on_demand.py does live) over the physics world
 (sim.physics.FixRun, sample by sample, one run per fix, on the simulated clock, moves at the
 stage of `./nfs bench accuracy`; the table is already at the first position). The recording goes
 chunk by chunk into the orchestrator's own segmenter (core.segmenter.DwellSegmenter, settling
@@ -56,7 +56,7 @@ from nfs_ros.core.segmenter import DwellSegmenter
 from nfs_ros.core.types import Dwell
 from nfs_ros.core.units import EARTH_RATE, deg_per_sqrt_h_to_rad_per_sqrt_s, wrap_2pi, wrap_pi
 from nfs_ros.errors import EstimationError
-from nfs_ros.orchestration.sequence import MIN_DWELL_MARGIN
+from nfs_ros.orchestration.on_demand import MIN_DWELL_MARGIN
 from nfs_ros.sim.physics import FixRun
 from nfs_ros.sim.stage import move_time
 
@@ -104,7 +104,7 @@ class DemandFix:
 
 class _Driver:
     """The physics run of one fix driven by a DemandPlanner as the live sequence drives it
-    (orchestration/sequence.py, _measure_on_demand): the recording goes chunk by chunk into the
+    (orchestration/on_demand.py, measure_on_demand): the recording goes chunk by chunk into the
     orchestrator's own segmenter, whose dwells (settled from the data) the planner sees, and a
     dwell lasts until the segmenter counts its time."""
 

@@ -1,9 +1,10 @@
 """The orchestrator node: parameters, the find_north service and action, and wiring.
 
-A fix is run by nfs_ros/orchestration/sequence.py over ports this node provides: the turntable
-behind `turntable/rotate`, the device streams on an intake thread (orchestration/streams.py), the
-publishers (orchestration/outputs.py), the bag (orchestration/recording.py) and the diagnostics
-(orchestration/diagnostics.py). One run at a time; a second request is refused.
+A fix is run by nfs_ros/orchestration/sequence.py (made of steps.py) over ports this node provides:
+the turntable behind `turntable/rotate`, the device streams on an intake thread
+(orchestration/streams.py), the publishers (orchestration/outputs.py), the bag
+(orchestration/recording.py) and the diagnostics (orchestration/diagnostics.py). One run at a time;
+a second request is refused.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The ports the fix sequence runs over: the turntable, the device streams, the status.
 
-The sequence (sequence.py) knows nothing of ROS; the node implements these with a service client,
-subscriptions and publishers (turntable.py, streams.py, outputs.py), and a simulator or a test can
-implement them with plain Python.
+The fix's steps (steps.py, sequence.py) know nothing of ROS; the node implements these with a
+service client, subscriptions and publishers (turntable.py, streams.py, outputs.py), and a
+simulator or a test can implement them with plain Python.
 """
 
 from __future__ import annotations

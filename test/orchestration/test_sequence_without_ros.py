@@ -19,16 +19,12 @@ import pytest
 from nfs_ros.core.config import OrchestratorConfig
 from nfs_ros.core.schemes import PlannedPosition
 from nfs_ros.errors import ConfigError
+from nfs_ros.orchestration import planned
 from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
-from nfs_ros.orchestration.sequence import (
-    HOLD_AHEAD,
-    LOOK_STEP,
-    PLAN_AHEAD,
-    FixOutcome,
-    FixSequence,
-)
+from nfs_ros.orchestration.sequence import FixOutcome, FixSequence
+from nfs_ros.orchestration.steps import HOLD_AHEAD, LOOK_STEP, PLAN_AHEAD, FixSteps
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -321,13 +317,13 @@ def test_the_adaptive_fine_stage_is_planned_before_the_last_coarse_dwell_ends(
     """Solving the coarse stage at its end would keep the table idle while it runs."""
     rig, run = planned_fix("adaptive", 12.0)
     planned_at: list[tuple[int, float]] = []  # (dwells done, s of the open one) when planned
-    plan_fine = FixSequence._plan_fine_stage
+    plan_fine = planned.plan_fine_stage
 
-    def spy(self: FixSequence, run: FixRun, coarse_count: int) -> list[PlannedPosition]:
+    def spy(steps: FixSteps, run: FixRun, coarse_count: int) -> list[PlannedPosition]:
         planned_at.append((len(run.segmenter.dwells), run.segmenter.open_dwell_duration))
-        return plan_fine(self, run, coarse_count)
+        return plan_fine(steps, run, coarse_count)
 
-    monkeypatch.setattr(FixSequence, "_plan_fine_stage", spy)
+    monkeypatch.setattr(planned, "plan_fine_stage", spy)
     run_fix(rig, run)
     ((done, open_for),) = planned_at
     coarse = 12.0 / 4

@@ -192,7 +192,7 @@ def test_a_fix_on_demand_reports_its_sigma_stops_at_the_target_and_replays(
     assert result.success, result.message
     assert result.stop_reason == "target", result.message
     assert result.fix.scheme == "adaptive"
-    # the stop is confirmed on the samples the fix solves (sequence._confirm_stop)
+    # the stop is confirmed on the samples the fix solves (on_demand.confirm_stop)
     assert math.degrees(math.sqrt(result.fix.variance)) <= 2.0, result.message
     sigmas = [f.predicted_sigma_deg for f in feedback if math.isfinite(f.predicted_sigma_deg)]
     assert sigmas and sigmas[-1] <= 2.0  # the feedback's last sigma: the one the stop saw
