@@ -7,9 +7,12 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from nfs_ros.errors import FixAbortedError, NfsError
+
+if TYPE_CHECKING:  # rclpy is imported only when the demo runs
+    from nfs_ros.nodes.system import NorthFinderSystem
 
 #: A short sequence so the demo ends in under a minute (the default dwells 30 s a position).
 #: The settle time stays the default, so `./nfs replay BAG` reproduces the demo's fix exactly.
@@ -118,10 +121,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wait_for_streams(system: Any, timeout: float = 10.0) -> None:
+def _wait_for_streams(system: NorthFinderSystem, timeout: float = 10.0) -> None:
     """The orchestrator has heard every stream (the drivers are up and the devices talk)."""
     deadline = time.monotonic() + timeout
-    streams = system.orchestrator._streams
+    assert system.orchestrator is not None
+    streams = system.orchestrator.streams.all_stats
     while time.monotonic() < deadline:
         if all(not math.isinf(s.silent_for(time.monotonic())) for s in streams.values()):
             return
