@@ -11,6 +11,7 @@ import math
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import Imu, JointState
 
+from nfs_ros.core.types import joint_motion
 from nfs_ros.errors import ConfigError
 
 #: Variance put on the yaw of a tilt-only orientation ("not measured").
@@ -152,6 +153,12 @@ def joint_state(
     if velocity is not None:
         msg.velocity = [float(velocity)]
     return msg
+
+
+def motion_from_joint_state(msg: JointState, index: int = 0) -> int:
+    """What joint ``index``'s velocity says of the turntable controller
+    (nfs_ros.core.types.joint_motion: at rest, in motion, unknown when there is none)."""
+    return joint_motion(float(msg.velocity[index]) if len(msg.velocity) > index else None)
 
 
 def angle_from_joint_state(msg: JointState, name: str) -> tuple[int, float] | None:

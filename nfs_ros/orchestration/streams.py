@@ -20,9 +20,8 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu, JointState, NavSatFix
 
 from nfs_ros.bag.cdr import decode_imu
-from nfs_ros.core.types import joint_motion
 from nfs_ros.errors import BagError, EstimationError
-from nfs_ros.nodes.convert import roll_pitch_from_quaternion
+from nfs_ros.nodes.convert import motion_from_joint_state, roll_pitch_from_quaternion
 from nfs_ros.nodes.qos import STREAM_QOS
 from nfs_ros.orchestration.intake import IntakeStream, StreamIntake
 from nfs_ros.orchestration.run import FixRun, StreamStats
@@ -210,7 +209,7 @@ class StreamInputs:
         t = stamp_seconds(msg.header.stamp.sec, msg.header.stamp.nanosec)
         angle = float(msg.position[0])
         # what the controller said (the dwell before a move ends on it), as replay decodes it
-        motion = joint_motion(float(msg.velocity[0]) if len(msg.velocity) else None)
+        motion = motion_from_joint_state(msg)
         self._latest_joint_angle = angle
         run = self.run
         if run is None:

@@ -23,8 +23,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from nfs_ros.core.segmenter import DwellSegmenter
-from nfs_ros.core.types import joint_motion
-from nfs_ros.nodes.convert import stamp_from_ns, tilt_from_imu
+from nfs_ros.nodes.convert import motion_from_joint_state, stamp_from_ns, tilt_from_imu
 from nfs_ros.nodes.inclinometer_driver import InclinometerDriver
 from nfs_ros.nodes.turntable import Turntable
 from nfs_ros.sim.rig import SimRig
@@ -361,7 +360,7 @@ def test_a_dwell_before_a_move_ends_before_the_move_began(
             node.destroy_node()
             probe.destroy_node()
     states = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[0],
-               joint_motion(m.velocity[0] if len(m.velocity) else None))
+               motion_from_joint_state(m))
               for m in list(joints.messages)]  # fmt: skip
     t, angle, motion = (np.array(x) for x in zip(*states, strict=True))
     segmenter = DwellSegmenter(settle_time=0.1, tolerance=math.radians(1e-3), min_dwell=0.2)
