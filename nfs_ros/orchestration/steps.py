@@ -49,6 +49,7 @@ class Log(Protocol):
 
 
 def never() -> bool:
+    """The default ``cancelled``: a run nobody cancels."""
     return False
 
 
@@ -74,6 +75,8 @@ class FixSteps:
     def solve_dwells(
         self, run: FixRun, scheme: str, dwells: list[Dwell], first_move: float
     ) -> VehicleFix:
+        """The fix from ``dwells`` (logged, one line), the stamps' verdict applied as replay
+        applies it; its duration counted from ``first_move`` (monotonic s)."""
         request = run.request
         self.log.info(
             "dwells: "
@@ -139,7 +142,7 @@ class FixSteps:
             reached = here  # already there (the first position, usually): no move, no settling
             await self.streams.tick()
         else:
-            reached = await self.rotate_to(
+            reached = await self.move_to(
                 position.angle,
                 config.rotate_timeout,
                 lambda: "cancelled" if cancelled() else over_time(run),
@@ -256,9 +259,15 @@ class FixSteps:
             # (100 ms) later, the answer's wait for the 5 Hz tilt stream was up to two ticks
             await self.streams.tick(LOOK_STEP)
 
-    async def rotate_to(
+    async def move_to(
         self, angle: float, timeout: float, abort: Callable[[], str], hold: float | None
     ) -> float:
+        """The table to ``angle`` (rad) through the turntable port, after holding it still until
+        ``hold`` (the dwell before ends there); the angle reached.
+
+        Raises:
+            FixAbortedError: no turntable service, or the move failed or was aborted.
+        """
         if not self.turntable.available():
             raise FixAbortedError("turntable/rotate service not available")
         return await self.turntable.rotate_to(angle, timeout, abort, hold)
