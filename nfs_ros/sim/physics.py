@@ -341,6 +341,7 @@ class FixRun:
         self._repeatability = tilt_repeatability
         self._mount_yaw = _col(np.broadcast_to(np.asarray(tilt_mount_yaw, float), (runs,)))
         self.recording = Recording() if record else None
+        self._busy_until = -np.inf  # the recorded controller answers BUSY until then (s)
 
     @property
     def samples(self) -> int:
@@ -478,9 +479,14 @@ class FixRun:
         on_grid = (k0 + i) % self._joint_div == 0
         keep = moving | on_grid
         keep[-1] = True
-        # the controller: BUSY from the move's start (the state at its first tick is the still
-        # one polled with `move abs`) to settle_time after arrival, IDLE otherwise
-        busy = (tau > 0.0) & (tau < arrive + self.table.settle_time) & moved
+        # the controller: BUSY from the move's start to settle_time after arrival (into the
+        # next slots if they come sooner), IDLE otherwise; a move's first tick is the still state
+        # polled with `move abs`, BUSY only if the last move was still settling then
+        before = self._busy_until
+        if moved:
+            self._busy_until = float(t[0]) + arrive + self.table.settle_time
+        busy = t < self._busy_until
+        busy[0] = t[0] < before
         rec.gyro_t.append(t)
         rec.rate.append(rate)
         rec.joint_t.append(t[keep])

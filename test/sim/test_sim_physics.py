@@ -231,6 +231,7 @@ def test_a_recording_says_busy_over_each_move_and_its_dwells_count_none_of_it() 
         span = (a["joint_t"] > start + 1e-9) & (a["joint_t"] < arrival + 0.2 - 1e-9)
         assert busy[span].all() and span.any()
     assert not busy[a["joint_t"] <= starts[0]].any()  # no move to the first position
+    assert not busy[np.isin(a["joint_t"], starts)].any()  # each move's still state: IDLE
     for motion, counts_the_move in ((a["motion"], False), (None, True)):
         segmenter = DwellSegmenter(settle_time=0.3, tolerance=D(1e-3))
         segmenter.feed_joints(a["joint_t"], a["angle"], motion)
@@ -241,6 +242,22 @@ def test_a_recording_says_busy_over_each_move_and_its_dwells_count_none_of_it() 
         assert all(end > start for end, start in zip(ends, starts, strict=True)) is (
             counts_the_move
         ), (ends, starts)
+
+
+def test_a_recording_stays_busy_into_short_slots_and_a_move_from_busy_has_no_edge() -> None:
+    """A stop shorter than the controller's settle_time: its BUSY goes on into what follows (a
+    stay), and a move commanded then starts from a BUSY state (no IDLE-to-BUSY edge)."""
+    table = TurntableSimConfig(max_rate=D(90), acceleration=D(180), settle_time=0.5)
+    run = FixRun(Rig(0.3, 0.6), GyroSimConfig(rate_hz=200.0), 1, turntable=table, record=True)
+    run.visit([D(10)], [0.1], settle=0.0)
+    run.stay(0.1)
+    run.visit([D(20)], [0.1], settle=0.0)
+    assert run.recording is not None
+    rec = run.recording
+    busy = [m == JOINT_IN_MOTION for m in rec.motion]
+    assert not busy[0][0] and busy[0][1:].all()  # from rest: the still state IDLE, then BUSY
+    assert busy[1].all()  # the stay: still settling
+    assert busy[2][0]  # the second move's still state: BUSY
 
 
 def test_ringing_is_seen_by_the_gyro_and_dies_out() -> None:
