@@ -18,13 +18,16 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +35,14 @@ import numpy as np
 
 from nfs_ros.core.schemes import planned_stops
 from nfs_ros.core.types import SCHEMES
-from nfs_ros.sim.world import SimParams
+from nfs_ros.resources import config_dir
+from nfs_ros.sim.world import SimParams, sim_parameters
 
 #: the simulated stage's default acceleration, deg/s² (the overhead part can change it)
 STAGE_ACCELERATION = float(SimParams().turntable__acceleration_deg_per_s2)
 #: the simulated vehicle's heading, deg (the overhead part can change it)
 SIM_AZIMUTH = float(SimParams().azimuth_deg)
+DEVICES = ("inprocess", "process", "both")
 TARGETS = {"dropped": 0, "orchestrator_cpu_percent": 25.0, "replay_ratio": 5.0, "overhead": 0.10}
 
 
@@ -61,6 +66,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="overhead: the simulated heading, deg (the adaptive fine pair, so its travel, "
         "follows it)",
     )
+    parser.add_argument(
+        "--devices",
+        choices=DEVICES,
+        default="inprocess",
+        help="overhead: the simulated devices in the bringup's process (as `./nfs bringup "
+        "--sim`), in one of their own (`./nfs sim`, as hardware would be), or both in turn",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,11 +90,13 @@ def run(args: argparse.Namespace) -> int:
         _emit(row, args.json)
     if "overhead" in parts:
         schemes = [s.strip() for s in args.schemes.split(",") if s.strip()]
-        for row in bench_overhead(
-            schemes, args.overhead_dwell, args.stage_acceleration, args.azimuth
-        ):
-            rows.append(row)
-            _emit(row, args.json)
+        where = ["inprocess", "process"] if args.devices == "both" else [args.devices]
+        for devices in where:
+            for row in bench_overhead(
+                schemes, args.overhead_dwell, args.stage_acceleration, args.azimuth, devices
+            ):
+                rows.append(row)
+                _emit(row, args.json)
     return 0
 
 
@@ -252,38 +266,65 @@ def _count_drops(bag: Path, fix: Any, rate_hz: int) -> dict[str, Any]:
 # -- overhead ----------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def _sim_process(values: dict[str, Any], directory: Path) -> Iterator[Path]:
+    """`./nfs sim` with these sim.* values in a process of its own: the parameter file with its
+    ports (and the site's latitude) while it runs; stopped with SIGINT."""
+    from nfs_ros.bench.processes import nfs_command, write_params
+
+    sim_file = write_params(directory / "sim.yaml", {"/**": values})
+    ports = directory / "ports.yaml"
+    process = subprocess.Popen(
+        nfs_command("sim", "--json", "--params", str(sim_file), "--write-params", str(ports)),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert process.stdout is not None
+        if not process.stdout.readline():
+            raise RuntimeError("./nfs sim did not come up")
+        yield ports
+    finally:
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=10.0)
+
+
 def bench_overhead(
     schemes: list[str],
     dwell: float,
     acceleration: float = STAGE_ACCELERATION,
     azimuth: float = SIM_AZIMUTH,
+    devices: str = "inprocess",
 ) -> list[dict[str, Any]]:
     """Each scheme once in the simulated system (the vehicle heading ``azimuth`` deg); overhead
-    against the planned dwell time."""
+    against the planned dwell time. ``devices``: the simulated devices in this process (as
+    `./nfs bringup --sim`, their threads sharing its interpreter with the nodes) or in one of
+    their own (`./nfs sim`: the nodes alone here, as with hardware)."""
     import domain_coordinator
     from nfs_interfaces.srv import FindNorth
     from rclpy.node import Node
 
     from nfs_ros.nodes.context import init_context
-    from nfs_ros.nodes.system import NorthFinderSystem, SystemOptions
+    from nfs_ros.nodes.system import NorthFinderSystem, SystemOptions, default_params_files
 
     rows = []
-    with domain_coordinator.domain_id() as domain, tempfile.TemporaryDirectory() as tmp:
+    sim = {"sim.turntable.acceleration_deg_per_s2": acceleration, "sim.azimuth_deg": azimuth}
+    stage = SimParams.from_parameters({**sim_parameters(config_dir() / "sim.yaml"), **sim})
+    with contextlib.ExitStack() as stack:
+        domain = stack.enter_context(domain_coordinator.domain_id())
+        tmp = stack.enter_context(tempfile.TemporaryDirectory())
         context = init_context(int(domain))
         # stream_timeout 5 s: on this shared 2-core machine a stream stalls for 2 s at times
-        system = NorthFinderSystem(
-            SystemOptions(
-                sim=True,
-                overrides={
-                    "orchestrator": {"bag_dir": tmp, "stream_timeout": 5.0},
-                    "sim": {
-                        "sim.turntable.acceleration_deg_per_s2": acceleration,
-                        "sim.azimuth_deg": azimuth,
-                    },
-                },
-            ),
-            context=context,
-        )
+        overrides: dict[str, dict[str, Any]] = {
+            "orchestrator": {"bag_dir": tmp, "stream_timeout": 5.0}
+        }
+        if devices == "process":
+            ports = stack.enter_context(_sim_process(sim, Path(tmp)))
+            files = [*default_params_files(sim=False), ports]
+            options = SystemOptions(params_files=files, overrides=overrides)
+        else:
+            options = SystemOptions(sim=True, overrides={**overrides, "sim": sim})
+        system = NorthFinderSystem(options, context=context)
         try:
             system.start()
             node = Node("bench_overhead", namespace="nfs", context=context)
@@ -301,7 +342,7 @@ def bench_overhead(
                     time.sleep(0.1)
                 answer = future.result()
                 planned = _planned_dwell(scheme, dwell, config)
-                row: dict[str, Any] = {"part": "overhead", "scheme": scheme}
+                row: dict[str, Any] = {"part": "overhead", "scheme": scheme, "devices": devices}
                 row["stage_acceleration_deg_per_s2"] = acceleration
                 row["azimuth_deg"] = azimuth
                 if answer is None or not answer.success:
@@ -327,7 +368,7 @@ def bench_overhead(
                         orchestration_overhead=(fix.duration - planned - moving - settling)
                         / planned,
                     )
-                    floor = motion_floor(np.degrees(fix.positions), system.rig.params)
+                    floor = motion_floor(np.degrees(fix.positions), stage)
                     row.update(motion_floor_s=floor, overhead_floor=floor / planned)
                 rows.append(row)
         finally:

@@ -18,6 +18,7 @@ from nfs_ros.errors import NfsError
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("nfs_ros.cli.demo", "simulated system, one fix, heading against the truth"),
     "bringup": ("nfs_ros.cli.bringup", "run every node (the robot's bringup)"),
+    "sim": ("nfs_ros.cli.sim", "the simulated devices on ptys, for a bringup in another process"),
     "find-north": ("nfs_ros.cli.find_north", "call find_north on a running system"),
     "replay": ("nfs_ros.cli.replay", "recompute the fix offline from a bag"),
     "play": ("nfs_ros.cli.play", "publish a bag's topics into a running graph"),

@@ -123,17 +123,7 @@ class SimParams:
         Raises:
             ConfigError: the file is missing or malformed.
         """
-        try:
-            doc = yaml.safe_load(Path(path).read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ConfigError(f"cannot read sim parameters from {path}: {exc}") from exc
-        flat: dict[str, Any] = {}
-        if not isinstance(doc, dict):
-            raise ConfigError(f"{path}: not a ROS parameter file")
-        for node in doc.values():
-            if isinstance(node, dict) and isinstance(node.get("ros__parameters"), dict):
-                _flatten(node["ros__parameters"], "", flat)
-        return cls.from_parameters(flat)
+        return cls.from_parameters(sim_parameters(path))
 
     def gyro_config(self, rate_hz: float) -> GyroSimConfig:
         """The core gyro config at ``rate_hz`` (grade values unless given explicitly)."""
@@ -177,6 +167,26 @@ class SimParams:
             ringing_frequency=self.turntable__ringing_frequency_hz,
             ringing_decay=self.turntable__ringing_decay,
         )
+
+
+def sim_parameters(path: str | Path) -> dict[str, Any]:
+    """The flat parameters (``{"sim.azimuth_deg": 30.0, ...}``, others too) of a ROS parameter
+    file, from every top-level node key; a later key of the same name wins.
+
+    Raises:
+        ConfigError: the file is missing or malformed.
+    """
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"cannot read sim parameters from {path}: {exc}") from exc
+    flat: dict[str, Any] = {}
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: not a ROS parameter file")
+    for node in doc.values():
+        if isinstance(node, dict) and isinstance(node.get("ros__parameters"), dict):
+            _flatten(node["ros__parameters"], "", flat)
+    return flat
 
 
 def _flatten(tree: Mapping[str, Any], prefix: str, out: dict[str, Any]) -> None:
