@@ -293,7 +293,11 @@ def decode_joint_states(
             motions[fast] = JOINT_UNKNOWN
         else:
             speed = _gather(arr, starts[fast] + 4 + velocity_at, 8).view(f"{endian}f8").ravel()
-            motions[fast] = np.where(speed == 0.0, JOINT_AT_REST, JOINT_IN_MOTION)
+            motions[fast] = np.where(
+                speed == 0.0,
+                JOINT_AT_REST,
+                np.where(np.isnan(speed), JOINT_IN_MOTION, JOINT_UNKNOWN),
+            )
         alone[group[~same]] = True
     for i in np.flatnonzero(alone).tolist():
         stamps[i], positions[i], motions[i] = decode_joint_state(

@@ -2,20 +2,22 @@
 
 A stationary segment is a run of turntable joint states whose angle stays within ``tolerance`` of
 the segment's first angle, cut short where the controller accepts a move: a joint state whose
-velocity says the controller is in motion (nfs_ros's turntable: NaN while it answers BUSY)
-right after one at rest (0.0: IDLE) ends the segment on the state at rest, however little the
-table has moved yet (a poll that answers 1-5 ms into a move at 180 deg/s² sees 0.0001-0.002
-deg, often inside the tolerance, and the dwell would count the motion: up to 0.001 deg / T in
-its mean rate, 0.48 deg/h on a 7.5 s dwell). It starts at the stamp t_s of its first joint
-state (still by the angle, busy or not: a controller settles BUSY for a while after arriving)
-and ends at the stamp t_e of its last one. Joint states without a velocity (another driver, a
-bag recorded before the field) and moves commanded while the controller is still BUSY (no
-edge from rest to motion) fall back to the angle alone. Its dwell is every gyro (and tilt)
-sample stamped in [t_c, t_e], where t_c is where the data say the platform has settled
-(:class:`SettleTest`: the rate shows no more ringing than white noise would), and at the
-latest t_s + settle_time (an upper bound). Because live and replay feed this same class with
-the same stamped messages, a bag recorded by the orchestrator replays to the same dwells and
-the same fix.
+velocity says the controller is in motion (nfs_ros's turntable: NaN while it answers BUSY) right
+after one at rest (0.0: IDLE) ends the segment on the state at rest, however little the table has
+moved yet (a poll that answers 1-5 ms into a move at 180 deg/s² sees 0.0001-0.002 deg, often inside
+the tolerance, and the dwell would count samples of the move: the sensitive axis is horizontal, so
+the rotation itself reaches the mean only through the axis's elevation misalignment e, angle·sin e
+/ T, ~5e-4 deg/h at e = 0.06 deg; what a move's start shakes the platform by is not bounded at
+all). Only NaN says a move began: a finite velocity (another driver's measured one, a servo
+dithering by a count) is unknown. It starts at the stamp t_s of its first joint state (still by the
+angle, busy or not: a controller settles BUSY for a while after arriving) and ends at the stamp t_e
+of its last one. Joint states without a velocity (another driver, a bag recorded before the field)
+and moves commanded while the controller is still BUSY (no edge from rest to motion) fall back to
+the angle alone. Its dwell is every gyro (and tilt) sample stamped in [t_c, t_e], where t_c is
+where the data say the platform has settled (:class:`SettleTest`: the rate shows no more ringing
+than white noise would), and at the latest t_s + settle_time (an upper bound). Because live and
+replay feed this same class with the same stamped messages, a bag recorded by the orchestrator
+replays to the same dwells and the same fix.
 
 Samples may arrive before the joint state that covers them (different topics, different
 latencies): they wait in a bounded queue. A closed segment becomes a Dwell once the gyro stream

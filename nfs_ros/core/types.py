@@ -19,9 +19,11 @@ SCHEMES = ("two_position", "symmetric_two_position", "four_position", "multi_pos
 
 #: What a turntable joint state says of its controller, from JointState ``velocity`` (the
 #: segmenter ends a dwell on it, nfs_ros/core/segmenter.py): at rest (a velocity of exactly 0:
-#: nfs_ros's turntable while the controller answers IDLE), in motion (any other velocity, NaN
-#: included: nfs_ros's turntable while it answers BUSY, moving or settling), or unknown (no
-#: velocity: another driver, or a bag recorded before the field).
+#: nfs_ros's turntable while the controller answers IDLE), in motion (NaN: nfs_ros's turntable
+#: while it answers BUSY, moving or settling), or unknown (no velocity: a bag recorded before
+#: the field; or a finite non-zero one: another driver's measured velocity, which a servo
+#: holding its position dithers by a count now and then, so it cannot say a move began: the
+#: angle decides).
 JOINT_AT_REST, JOINT_IN_MOTION, JOINT_UNKNOWN = 1, 0, -1
 
 
@@ -29,7 +31,9 @@ def joint_motion(velocity: float | None) -> int:
     """JOINT_AT_REST, JOINT_IN_MOTION or JOINT_UNKNOWN for a joint's velocity (None: absent)."""
     if velocity is None:
         return JOINT_UNKNOWN
-    return JOINT_AT_REST if velocity == 0.0 else JOINT_IN_MOTION
+    if velocity == 0.0:
+        return JOINT_AT_REST
+    return JOINT_IN_MOTION if math.isnan(velocity) else JOINT_UNKNOWN
 
 
 @dataclass(frozen=True)

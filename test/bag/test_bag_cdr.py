@@ -111,11 +111,12 @@ def test_a_batch_of_joint_states_is_rosbags_message_by_message() -> None:
     for i in range(60):
         frame, names = layouts[int(rng.integers(0, len(layouts)))] if i > 3 else layouts[i]
         positions = rng.standard_normal(len(names))
-        # velocities: none (unknown), the turntable's (0.0 at rest, NaN in motion), or fewer
-        # than the joints (the turntable's missing: unknown)
-        kind = int(rng.integers(0, 4)) if i > 3 else 0
+        # velocities: none (unknown), the turntable's (0.0 at rest, NaN in motion), fewer
+        # than the joints (the turntable's missing: unknown), or another driver's measured
+        # one (finite, non-zero: unknown)
+        kind = int(rng.integers(0, 5)) if i > 3 else 0
         size = len(names) - (kind == 3)
-        speeds = np.full(size if kind else 0, np.nan if kind == 2 else 0.0)
+        speeds = np.full(size if kind else 0, {2: np.nan, 4: 1e-4}.get(kind, 0.0))
         msg = T[JOINT_STATE_TYPE](
             _header(frame, 100 + i, 7 * i), names, positions, speeds, np.array([])
         )

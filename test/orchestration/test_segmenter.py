@@ -10,7 +10,7 @@ import pytest
 
 from nfs_ros.core.guards import DisturbanceRule
 from nfs_ros.core.segmenter import DwellSegmenter, SegmentationError
-from nfs_ros.core.types import JOINT_AT_REST, JOINT_IN_MOTION
+from nfs_ros.core.types import JOINT_AT_REST, JOINT_IN_MOTION, joint_motion
 
 SETTLE = 0.5
 
@@ -246,7 +246,9 @@ def _stop_and_go(
     angle = 0.5 * acc * since**2
     motion = np.where(t_joint < 0.2, settling, np.where(t_joint <= 4.0, still, moving))
     t_rate = np.arange(0.0, 4.2, 0.001)
-    rate = 1e-5 + acc * np.clip(t_rate - 4.0, 0.0, None)  # the gyro senses the motion
+    # the jolt of the move's start, which the horizontal sensitive axis senses (its turn only
+    # through the elevation misalignment): any rate after the command marks counted motion
+    rate = 1e-5 + acc * np.clip(t_rate - 4.0, 0.0, None)
     return t_joint, angle, motion, t_rate, rate
 
 
@@ -257,8 +259,8 @@ def test_a_dwell_ends_on_the_last_idle_state_before_a_move_inside_the_tolerance(
     """The controller's BUSY after IDLE (the JointState velocity's motion) ends the dwell on
     the still state however little the first poll of the move shows; the dwell still starts at
     the first still state though the controller settles BUSY there. By the angle alone the
-    dwell would run to 4.003 s and count the 3 ms of motion (here 0.81e-3 deg: its mean rate
-    off by 0.81e-3 deg / 3.7 s = 0.8 deg/h)."""
+    dwell would run to 4.003 s and count the 3 ms of motion (0.81e-3 deg of turn, and whatever
+    its start shook the platform by: here a rate the gyro senses from the command on)."""
     t_joint, angle, motion, t_rate, rate = _stop_and_go(
         (JOINT_IN_MOTION, JOINT_AT_REST, JOINT_IN_MOTION)
     )
@@ -281,6 +283,26 @@ def test_a_dwell_ends_on_the_last_idle_state_before_a_move_inside_the_tolerance(
     plain.feed_rates(t_rate, rate)
     plain.close()
     assert plain.dwells[0].t_end > 4.002 and plain.dwells[0].mean_rate > 1.01e-5
+
+
+def test_another_drivers_dithering_velocity_does_not_cut_a_dwell() -> None:
+    """A driver that differentiates its encoder publishes 0.0 at rest and a finite velocity
+    when the servo holding the table dithers by a count (inside the tolerance): that is no
+    move (only NaN, the turntable's BUSY, says one began), so one stop stays one dwell."""
+    t_joint = np.arange(0.0, 20.0, 0.01)
+    count = math.radians(2e-4)
+    dither = np.isin(np.arange(t_joint.size), [300, 700, 1000, 1300, 1600, 1900])
+    angle = np.where(dither, count, 0.0)
+    velocity = np.where(dither, count / 0.01, 0.0)
+    motion = np.array([joint_motion(float(v)) for v in velocity])
+    segmenter = DwellSegmenter(settle_time=0.3, tolerance=math.radians(1e-3))
+    segmenter.feed_joints(t_joint, angle, motion)
+    t_rate = np.arange(0.0, 20.0, 0.001)
+    segmenter.feed_rates(t_rate, np.full(t_rate.size, 1e-5))
+    segmenter.close()
+    assert [(d.t_start, d.t_end) for d in segmenter.dwells] == [
+        (pytest.approx(0.3), pytest.approx(t_joint[-1]))
+    ]
 
 
 def test_a_move_commanded_while_the_controller_settles_falls_back_to_the_angle() -> None:
