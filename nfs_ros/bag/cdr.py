@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from nfs_ros.core.types import JOINT_AT_REST, JOINT_IN_MOTION, JOINT_UNKNOWN, joint_motion
+from nfs_ros.core.types import JOINT_UNKNOWN, joint_motion, joint_motions
 from nfs_ros.errors import BagError
 
 _ENDIAN = {0: ">", 1: "<"}  # encapsulation kind CDR_BE / CDR_LE
@@ -293,11 +293,7 @@ def decode_joint_states(
             motions[fast] = JOINT_UNKNOWN
         else:
             speed = _gather(arr, starts[fast] + 4 + velocity_at, 8).view(f"{endian}f8").ravel()
-            motions[fast] = np.where(
-                speed == 0.0,
-                JOINT_AT_REST,
-                np.where(np.isnan(speed), JOINT_IN_MOTION, JOINT_UNKNOWN),
-            )
+            motions[fast] = joint_motions(speed)
         alone[group[~same]] = True
     for i in np.flatnonzero(alone).tolist():
         stamps[i], positions[i], motions[i] = decode_joint_state(

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import argparse
 import gc
-import signal
-import threading
 from pathlib import Path
-from types import FrameType
 
+from nfs_ros.cli.stopping import stop_on_signals, wait_until
 from nfs_ros.nodes.context import DEFAULT_NAMESPACE, init_context
 from nfs_ros.nodes.system import ALL_NODES, NorthFinderSystem, SystemOptions, default_params_files
 
@@ -53,13 +51,7 @@ def run(args: argparse.Namespace) -> int:
     except BaseException:
         context.try_shutdown()
         raise
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_on_signals()
     try:
         system.start()
         # as each node's own main() does (nodes/lifecycle.py): full collections walk every
@@ -67,8 +59,7 @@ def run(args: argparse.Namespace) -> int:
         gc.freeze()
         where = "simulated devices" if args.sim else "the configured ports"
         print(f"nfs bringup: running in /{args.namespace} on {where}; Ctrl-C stops", flush=True)
-        while not stop.wait(0.5):
-            pass
+        wait_until(stop)
     finally:
         system.stop()
         context.try_shutdown()

@@ -12,14 +12,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
-import threading
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import yaml
 
+from nfs_ros.cli.stopping import stop_on_signals, wait_until
 from nfs_ros.resources import config_dir
 
 
@@ -66,13 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if args.dir is not None:
         args.dir.mkdir(parents=True, exist_ok=True)
     rig = SimRig(params, args.dir)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_on_signals()
     try:
         rig.start()
         ports = rig.ports()
@@ -90,8 +82,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{params.latitude_deg:.3f} deg; Ctrl-C stops",
                 flush=True,
             )
-        while not stop.wait(0.5):
-            pass
+        wait_until(stop)
     finally:
         rig.close()
     return 0

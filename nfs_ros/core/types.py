@@ -6,6 +6,9 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
+from numpy.typing import NDArray
+
 from nfs_ros.core.geometry import vehicle_azimuth
 from nfs_ros.core.units import (
     deg_per_h_per_sqrt_h_to_rad_per_s_per_sqrt_s,
@@ -31,9 +34,13 @@ def joint_motion(velocity: float | None) -> int:
     """JOINT_AT_REST, JOINT_IN_MOTION or JOINT_UNKNOWN for a joint's velocity (None: absent)."""
     if velocity is None:
         return JOINT_UNKNOWN
-    if velocity == 0.0:
-        return JOINT_AT_REST
-    return JOINT_IN_MOTION if math.isnan(velocity) else JOINT_UNKNOWN
+    return int(joint_motions(np.array([velocity]))[0])
+
+
+def joint_motions(velocity: NDArray[np.float64]) -> NDArray[np.int8]:
+    """:func:`joint_motion` of each velocity (all present)."""
+    moving = np.where(np.isnan(velocity), JOINT_IN_MOTION, JOINT_UNKNOWN)
+    return np.where(velocity == 0.0, JOINT_AT_REST, moving).astype(np.int8)
 
 
 @dataclass(frozen=True)

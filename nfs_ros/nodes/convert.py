@@ -159,14 +159,3 @@ def motion_from_joint_state(msg: JointState, index: int = 0) -> int:
     """What joint ``index``'s velocity says of the turntable controller
     (nfs_ros.core.types.joint_motion: at rest, in motion, unknown when there is none)."""
     return joint_motion(float(msg.velocity[index]) if len(msg.velocity) > index else None)
-
-
-def angle_from_joint_state(msg: JointState, name: str) -> tuple[int, float] | None:
-    """(stamp ns, position) of joint ``name``, or None when the message does not carry it."""
-    try:
-        i = list(msg.name).index(name)
-    except ValueError:
-        return None
-    if i >= len(msg.position):
-        return None
-    return ns_from_stamp(msg.header.stamp), float(msg.position[i])
