@@ -293,6 +293,11 @@ class _Segment:
         first, last = held[0][0][0], held[-1][0][-1]
         return float(last - first) * extra / (extra - 1)
 
+    def counted_samples(self) -> int:
+        """Gyro samples ``counted_duration`` counts (the held ones no verdict cut yet included)."""
+        held = self._cut.provisional() if self._cut is not None else []
+        return self.count + sum(c[0].size for c in held)
+
     def snapshot(self, arw_floor: float) -> Dwell | None:
         """The dwell as it stands, the held samples no verdict cut yet included (None when
         fewer than 2 samples)."""
@@ -624,7 +629,7 @@ class DwellSegmenter:
         if ts.size == 0:
             return
         previous = self._latest_rate
-        if ts.size > 1 or previous > -math.inf:  # the least step seen: for hold_stamp
+        if ts.size > 1 or previous > -math.inf:  # the least step seen (hold_stamp's floor)
             step = float(np.diff(ts).min()) if ts.size > 1 else math.inf
             if previous > -math.inf and ts[0] > previous:
                 step = min(step, float(ts[0]) - previous)
@@ -719,13 +724,19 @@ class DwellSegmenter:
         """The stamp a joint state must have for the open dwell to hold ``duration`` s once it
         ends there (the table still until then): the latest gyro stamp plus what the dwell
         still lacks through it, plus a sample spacing (the dwell counts the samples up to the
-        joint state: the last may lie up to a spacing before it). None while no dwell counts."""
+        joint state: the last may lie up to a spacing before it). None while no dwell counts.
+
+        The spacing is the dwell's mean one, what each sample adds to its duration: the least
+        step seen is less after one short step (a device clock's re-anchoring: 3.3 ms among
+        4 ms steps in a CI run), and a dwell held by it came out short of its plan."""
         segment = self._open_segment()
         counted = segment.counted_duration() if segment is not None else 0.0
         if segment is None or segment.settled_at is None or counted <= 0.0:
             return None
         held = counted + self.open_dwell_uncovered
-        spacing = self._rate_spacing if math.isfinite(self._rate_spacing) else 0.0
+        spacing = counted / max(segment.counted_samples(), 1)
+        if math.isfinite(self._rate_spacing):
+            spacing = max(spacing, self._rate_spacing)
         return self._latest_rate + max(duration - held, 0.0) + spacing
 
     def snapshot_open_dwell(self) -> Dwell | None:

@@ -38,6 +38,10 @@ FRESH_JOINT_WAIT = 1.0  # s at most for fresh joint states before believing the 
 #: measures. The samples lag the clock (30-150 ms here), so the request leaves that much less
 #: ahead; one that arrives late moves at once: the dwell is only longer.
 HOLD_AHEAD = 0.25
+#: s beyond min_dwell a dwell is held at least: the hold ends a dwell on its plan only to a
+#: sample (the device clock's spacing runs a little under nominal: a quadrant dwell planned at
+#: min_dwell came out 37 us short and the segmenter dropped it, failing the fix)
+MIN_DWELL_SLACK = 0.05
 
 
 class Log(Protocol):
@@ -51,6 +55,12 @@ class Log(Protocol):
 def never() -> bool:
     """The default ``cancelled``: a run nobody cancels."""
     return False
+
+
+def held_dwell(position: PlannedPosition, min_dwell: float) -> float:
+    """Seconds of samples a planned dwell is held for: its plan, but MIN_DWELL_SLACK beyond
+    ``min_dwell`` at least, so the segmenter never drops it for a sample's rounding."""
+    return max(position.dwell, min_dwell + MIN_DWELL_SLACK)
 
 
 class FixSteps:
@@ -157,6 +167,7 @@ class FixSteps:
         # holds its plan to a poll's round trip, however long the request takes to get there.
         # The last one ends the same way, the table held where it stands (end_in_place).
         anticipate = until is None
+        hold_for = held_dwell(position, config.min_dwell)
         while True:
             check_run(run, cancelled, self.streams)
             with run.lock:
@@ -180,7 +191,7 @@ class FixSteps:
                 phase = Phase.DISTURBED if disturbed else Phase.MEASURING
                 report(phase, min(measured, position.dwell))
                 reason = until() if until is not None else ""
-            left = position.dwell - measured - ahead  # s of samples until it holds its plan
+            left = hold_for - measured - ahead  # s of samples until it holds its plan
             early = HOLD_AHEAD if anticipate else 0.0
             if before_end is not None and counting and left <= max(PLAN_AHEAD, early):
                 before_end()
@@ -194,7 +205,7 @@ class FixSteps:
             await self.streams.tick(max(due, LOOK_STEP) if waiting else None)
         if anticipate and not reason:
             with run.lock:
-                run.hold_until = run.segmenter.hold_stamp(position.dwell)
+                run.hold_until = run.segmenter.hold_stamp(hold_for)
         if last:
             await self.end_in_place(run, reached, cancelled)
             # The last dwell ends here: nothing stamped later is recorded, so the bag's last

@@ -24,7 +24,13 @@ from nfs_ros.orchestration.ports import Phase
 from nfs_ros.orchestration.requests import validate_request
 from nfs_ros.orchestration.run import FixRun, StreamStats
 from nfs_ros.orchestration.sequence import FixOutcome, FixSequence
-from nfs_ros.orchestration.steps import HOLD_AHEAD, LOOK_STEP, PLAN_AHEAD, FixSteps
+from nfs_ros.orchestration.steps import (
+    HOLD_AHEAD,
+    LOOK_STEP,
+    MIN_DWELL_SLACK,
+    PLAN_AHEAD,
+    FixSteps,
+)
 from nfs_ros.orchestration.vehicle import VehicleFix
 
 EARTH_RATE = 7.2921150e-5  # rad/s
@@ -35,6 +41,8 @@ MOVE_TIME = 0.4  # s of simulated time per move
 
 class Rig:
     """TurntablePort, StreamsPort and StatusPort over a simulated level rig."""
+
+    spacing = 1.0 / GYRO_HZ  # s between gyro stamps
 
     def __init__(self, azimuth: float, latitude: float, arw_deg_per_sqrt_h: float) -> None:
         self.azimuth, self.latitude = azimuth, latitude
@@ -113,7 +121,8 @@ class Rig:
     def advance(self, span: float) -> None:
         """Samples of ``span`` s at the current angle into the run, as the streams would."""
         n = round(span * GYRO_HZ)
-        t = self.t + np.arange(1, n + 1) / GYRO_HZ
+        start = self.t
+        t = start + self.offsets(n)
         rate = self._rates(t)
         self.t = float(t[-1])
         now = time.monotonic()
@@ -123,11 +132,15 @@ class Rig:
         if run is None:
             return
         with run.lock:
-            for stamp in self.joint_stamps(self.t - span, self.t):
+            for stamp in self.joint_stamps(start, self.t):
                 run.on_joint(stamp, self.theta)
             run.on_rates(t, rate, np.full(n, self.sigma**2))
             tilted = self.t >= self.tilt_step[0]
             self.deliver_tilt(run, self.t, self.tilt_step[1] if tilted else 0.0)
+
+    def offsets(self, n: int) -> np.ndarray:
+        """The next ``n`` gyro stamps after the latest one, s."""
+        return np.arange(1, n + 1) * self.spacing
 
     def deliver_tilt(self, run: FixRun, t: float, roll: float) -> None:
         """A tilt sample into the run (under its lock), as the intake would."""
@@ -390,7 +403,49 @@ def test_a_short_quadrant_dwell_is_not_cut_by_a_long_first_latency() -> None:
     first = run.segmenter.dwells[0].duration
     assert first == pytest.approx(2.0 + 0.4 - HOLD_AHEAD, abs=2 * TICK)
     quadrant = [d for d in run.segmenter.dwells if abs(d.angle - math.pi / 2) < 0.01]
-    assert len(quadrant) == 1 and 0.5 <= quadrant[0].duration <= 0.5 + 2.0 / GYRO_HZ
+    held = config.min_dwell + MIN_DWELL_SLACK  # the quadrant's plan, 0.5 s, is min_dwell
+    assert len(quadrant) == 1 and held <= quadrant[0].duration <= held + 2.0 / GYRO_HZ
+
+
+class DeviceClockRig(Rig):
+    """Gyro stamps as the driver's device clock gives them, and the turntable's hold as the
+    node keeps it: stamps 1e-4 closer than nominal (the host clock they are anchored to runs
+    slow), one step of 0.2 spacings at the start (a re-anchoring), and a hold that ends on a
+    still state stamped at the hold, after the last sample before it (not on a later poll)."""
+
+    spacing = (1.0 - 1e-4) / GYRO_HZ
+    _stepped = False
+
+    def offsets(self, n: int) -> np.ndarray:
+        steps = super().offsets(n)
+        if not self._stepped and n > 1:
+            self._stepped = True
+            steps[1:] -= 0.8 * self.spacing
+        return steps
+
+    async def rotate_to(
+        self, angle: float, timeout: float, abort: object = None, hold_until: float | None = None
+    ) -> float:
+        if hold_until is not None and self.run is not None:
+            n = math.floor((hold_until - self.t) / self.spacing + 1e-9)
+            if n > 0:
+                self.advance(n * self.spacing)
+            with self.run.lock:
+                self.run.on_joint(max(hold_until, self.t), self.theta)
+        return await super().rotate_to(angle, timeout, abort, None)
+
+
+def test_a_dwell_planned_at_min_dwell_is_kept_whatever_the_clock() -> None:
+    """two_position at 2 s plans its quadrant at 0.5 s, min_dwell itself. A CI run's came out
+    37 us short (0.49996 s) and the segmenter dropped it ("expected 3 dwells, found 2"): the
+    hold was reckoned with the least stamp step seen (3.3 ms among 4 ms ones), and a dwell held
+    to its plan can only hold it to a sample. Held by its own mean spacing and beyond
+    min_dwell by MIN_DWELL_SLACK, it stays."""
+    rig, run = planned_fix("two_position", 2.0, DeviceClockRig)
+    run_fix(rig, run)
+    quadrant = [d for d in run.segmenter.dwells if abs(d.angle - math.pi / 2) < 0.01]
+    assert len(quadrant) == 1
+    assert quadrant[0].duration >= run.config.min_dwell + MIN_DWELL_SLACK
 
 
 def bumped_fix(retries: int) -> tuple[Rig, FixRun, FixOutcome, list[VehicleFix]]:
