@@ -31,6 +31,12 @@ def _read_frames(port: serial.SerialBase, dec: kvh.KvhDecoder, n: int) -> list[k
     return frames
 
 
+def _marked(frames: list[kvh.KvhFrame], after: int) -> bool:
+    """Two invalid frames (the reconfiguration's mark) followed by ``after`` frames or more."""
+    valid = "".join("v" if f.axis_valid(2) else "i" for f in frames)
+    return "ii" in valid and len(valid) - valid.index("ii") - 2 >= after
+
+
 def test_gyro_streams_earth_rate_and_obeys_configuration(rig: SimRig) -> None:
     with serial.serial_for_url(rig.gyro.path, timeout=0.05) as port:
         port.reset_input_buffer()
@@ -45,8 +51,12 @@ def test_gyro_streams_earth_rate_and_obeys_configuration(rig: SimRig) -> None:
         out = kvh.KvhOutputConfig(rotation_format=kvh.RotationFormat.DELTA, data_rate_hz=100)
         for cmd in kvh.configuration_sequence(out):
             port.write(cmd)
-        # what follows: maybe a few old RATE frames, exactly two invalid frames, then DELTA frames
+        # what follows: old RATE frames still in the pty (as many as the reader lags behind:
+        # 27 in a loaded CI run), exactly two invalid frames, then DELTA frames
         frames = _read_frames(port, dec, 30)
+        deadline = time.monotonic() + 10
+        while not _marked(frames, 10) and time.monotonic() < deadline:
+            frames += _read_frames(port, dec, 10)
         assert rig.gyro.output == out
         valid = "".join("v" if f.axis_valid(2) else "i" for f in frames)
         assert valid.count("i") == 2 and "ii" in valid
