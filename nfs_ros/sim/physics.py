@@ -312,7 +312,8 @@ class FixRun:
             zero_offset: per-run true angle of the encoder zero (default the turntable's).
             tilt_bias: per-run inclinometer (roll, pitch) bias added to the config's, rad.
             tilt_scale: per-run inclinometer scale error added to the config's.
-            tilt_repeatability: 1σ of a fresh inclinometer offset per stop and axis, rad.
+            tilt_repeatability: 1σ of a fresh inclinometer offset per stop and axis, rad (kept
+                by ``stay``: the same stop).
             tilt_mount_yaw: per-run rotation of the inclinometer's axes about the platform
                 normal against the sensitive axis, rad (added to the config's mount).
         """
@@ -339,6 +340,7 @@ class FixRun:
                                 for b in tilt_bias)
         self._tilt_scale = _col(np.broadcast_to(np.asarray(tilt_scale, float), (runs,)))
         self._repeatability = tilt_repeatability
+        self._tilt_offset = np.zeros((2, runs, 1))  # the stop's: kept while it is extended
         self._mount_yaw = _col(np.broadcast_to(np.asarray(tilt_mount_yaw, float), (runs,)))
         self.recording = Recording() if record else None
         self._busy_until = -np.inf  # the recorded controller answers BUSY until then (s)
@@ -428,10 +430,15 @@ class FixRun:
             up = self.rig.up_in_platform(theta[:, tilt_idx], eps[:, tilt_idx])
             up = frames.rot_z(up, -self._mount_yaw)
             roll, pitch = self.inclinometer.read(up)
-            offset = self._rng.standard_normal((2, self.runs, 1)) * self._repeatability
+            if not stay:  # a fresh offset per stop; a stop extended in place keeps its own
+                # (drawn afresh at every stretch, it stepped the tilt within one dwell: the
+                # disturbance test saw changes beyond 0.02 deg and cut 43 s of one demand fix)
+                self._tilt_offset = self._rng.standard_normal((2, self.runs, 1)) * (
+                    self._repeatability
+                )
             roll, pitch = (
                 np.broadcast_to(x * (1.0 + self._tilt_scale) + b + o, (self.runs, tilt_idx.size))
-                for x, b, o in zip((roll, pitch), self._tilt_bias, offset, strict=True)
+                for x, b, o in zip((roll, pitch), self._tilt_bias, self._tilt_offset, strict=True)
             )
         if self.recording is not None:
             self._record(

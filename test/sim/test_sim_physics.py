@@ -270,3 +270,24 @@ def test_ringing_is_seen_by_the_gyro_and_dies_out() -> None:
     ringing = np.abs(rec["rate"][still] - np.median(rec["rate"][still]))
     assert ringing.max() > 1e-4 > 1e-9 > ringing[-200:].max()
     assert [float(x) for x in rocking(math.inf, table)] == [0.0, 0.0]  # long arrived
+
+
+def test_a_stop_keeps_its_inclinometer_offset_while_it_is_extended() -> None:
+    """The per-stop tilt offset (tilt_repeatability) belongs to the stop: a stay (the same stop,
+    extended in place) keeps it, a new visit draws another. Drawn afresh at every stay, the tilt
+    stepped inside one dwell, and the disturbance test cut 43 s of a quiet demand fix."""
+    incl = InclinometerSimConfig(noise=0.0, bias_roll=0.0, bias_pitch=0.0, rate_hz=10.0)
+    run = FixRun(
+        Rig(0.3, 0.6), GyroSimConfig(rate_hz=100.0), 3, inclinometer=incl,
+        record=True, tilt_repeatability=D(0.003),
+    )  # fmt: skip
+    run.visit([D(10)], [0.5], settle=0.0)
+    for _ in range(3):
+        run.stay(0.5)
+    run.visit([D(10) + 1e-9], [0.5], settle=0.0)  # a new stop at (almost) the same angle
+    assert run.recording is not None
+    rec = run.recording
+    slots = [np.stack([r, p]) for r, p in zip(rec.roll, rec.pitch, strict=True)]
+    first = slots[0][:, -1:]  # (roll, pitch) of the first stop, the table there
+    assert all(np.allclose(s, first, atol=1e-12, rtol=0) for s in slots[1:4])  # the stays
+    assert np.abs(slots[4][:, -1:] - first).max() > D(1e-5)  # the next stop: another offset
