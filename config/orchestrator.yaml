@@ -22,14 +22,11 @@
     settle_time: 2.0
     # samples count once the gyro shows the platform settled (a test on the data)
     settle_from_data: true
-    # settle test: its 0.4 s windows are cut in blocks this long, s (0.05: the test of bags
-    # recorded before this parameter) (range 0.02 to 0.1)
+    # settle test: its 0.4 s windows are cut in blocks this long, s (0.05: the test of bags recorded before this parameter) (range 0.02 to 0.1)
     settle_block_time: 0.025
-    # settle test: a window passes when its block means scatter by less than this many times
-    # white noise's variance (2.0: the test of bags recorded before this parameter) (range 1.2 to 10)
+    # settle test: a window passes when its block means scatter by less than this many times white noise's variance (2.0: the test of bags recorded before this parameter) (range 1.2 to 10)
     settle_variance_ratio: 3.0
-    # a dwell settled by the data estimates its noise from the samples after the settle test's
-    # 0.4 s window (its mean: from all; false: the noise from all, as before)
+    # a dwell settled by the data estimates its noise from the samples after the settle test's 0.4 s window (its mean: from all; false: the noise from all, as before)
     noise_after_settle_window: true
     # two-position schemes: add a short 90 deg position
     resolve_quadrant: true
@@ -74,6 +71,8 @@
       drift_rate_sigma_deg_per_h_per_h: 0.0
       # 1-sigma constant (turn-on) gyro bias, deg/h: every fix solves it; the adaptive scheme takes it as zero to place its pair after two coarse stops where 2 sigma of it moves the pair by < 15 deg, else it makes three (range 0 to 1000)
       bias_sigma_deg_per_h: 0.5
+      # when the data's gyro noise replaces the ARW: chi2, the dwells' own estimates pooled above the chi-square quantile of a 3-sigma false-alarm rate (0.135 %) at the pool's degrees of freedom; normal: the test of bags recorded before this parameter (the estimates floored at the ARW, above 1 + 3 sqrt(2/nu))
+      noise_test: chi2
       # 1-sigma scale-factor error, ppm (range 0 to 100000)
       scale_factor_error_ppm: 100.0
       # expected gyro sample rate (0: not checked); below 90 % fails the fix (range 0 to 100000)
@@ -100,14 +99,11 @@
       # positions of multi_position (range 3 to 72)
       count: 6
     disturbance:
-      # length of the chunks whose means are compared within a dwell, s (a disturbed chunk and
-      # one either side are cut out) (range 0.05 to 60)
+      # length of the chunks whose means are compared within a dwell, s (a disturbed chunk and one either side are cut out) (range 0.05 to 60)
       chunk_time: 1.0
-      # a chunk mean this many sigma from the median of the dwell's chunks is disturbed
-      # (range 2 to 1000)
+      # a chunk mean this many sigma from the median of the dwell's chunks is disturbed (range 2 to 1000)
       threshold_sigma: 6.0
       # a tilt change within a dwell beyond this is disturbed, deg (0: not watched) (range 0 to 10)
       tilt_change_deg: 0.02
-      # disturbed spans cut out of one dwell, each extending it to its planned time; one more
-      # fails the fix (range 0 to 100)
+      # disturbed spans cut out of one dwell, each extending it to its planned time; one more fails the fix (range 0 to 100)
       retries: 3

@@ -381,7 +381,8 @@ class DwellAccumulator:
 
         Returns:
             The Dwell; ``mean_rate_variance`` = max(batch-means estimate, N²/T), the batch
-            means those of the samples from ``noise_from`` on when there are enough of them.
+            means those of the samples from ``noise_from`` on when there are enough of them;
+            ``batch_variance`` the estimate itself.
 
         Raises:
             EstimationError: fewer than 2 samples.
@@ -404,6 +405,7 @@ class DwellAccumulator:
             var_mean = float(np.var(batches, ddof=1)) * batch_len / n
         else:
             var_mean = m2 / (n - 1) / n
+        estimated = var_mean
         var_mean = max(var_mean, arw_floor**2 / duration)
         k = self._roll.n
         roll, roll_m2 = self._roll.mean_m2() if k else (0.0, 0.0)
@@ -427,4 +429,5 @@ class DwellAccumulator:
             parts=len(self._parts) + 1,
             t_mid=t_mid,
             cut_time=self.cut_samples * duration / n,
+            batch_variance=estimated,
         )

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from nfs_ros.core.types import SCHEMES, ErrorModel
+from nfs_ros.core.types import NOISE_TEST_CHI2, NOISE_TEST_NORMAL, NOISE_TESTS, SCHEMES, ErrorModel
 from nfs_ros.errors import ConfigError
 
 NODE_NAME = "orchestrator"
@@ -70,6 +70,15 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
         "the pair by < 15 deg, else it makes three",
         0.0,
         1000.0,
+    ),
+    ParamSpec(
+        "gyro.noise_test",
+        NOISE_TEST_CHI2,
+        "when the data's gyro noise replaces the ARW: chi2, the dwells' own estimates pooled "
+        "above the chi-square quantile of a 3-sigma false-alarm rate (0.135 %) at the pool's "
+        "degrees of freedom; normal: the test of bags recorded before this parameter (the "
+        "estimates floored at the ARW, above 1 + 3 sqrt(2/nu))",
+        choices=NOISE_TESTS,
     ),
     ParamSpec("gyro.scale_factor_error_ppm", 100.0, "1-sigma scale-factor error, ppm", 0.0, 1e5),
     ParamSpec(
@@ -293,6 +302,7 @@ class OrchestratorConfig:
     rate_random_walk_deg_per_h_per_sqrt_h: float
     drift_rate_sigma_deg_per_h_per_h: float
     bias_sigma_deg_per_h: float
+    noise_test: str
     scale_factor_error_ppm: float
     tilt_sigma_deg: float
     tilt_bias_sigma_deg: float
@@ -371,6 +381,7 @@ class OrchestratorConfig:
             zero_sigma_deg=self.zero_sigma_deg,
             drift_rate_sigma_deg_per_h_per_h=self.drift_rate_sigma_deg_per_h_per_h,
             bias_sigma_deg_per_h=self.bias_sigma_deg_per_h,
+            noise_test=self.noise_test,
         )
 
     @property
@@ -396,6 +407,7 @@ BEFORE_PARAMETER: dict[str, float | int | bool | str] = {
     "settle_block_time": 0.05,
     "noise_after_settle_window": False,
     "settle_variance_ratio": 2.0,
+    "gyro.noise_test": NOISE_TEST_NORMAL,
 }
 
 # Keys the drivers' or the simulator's parameters may share in a `/**` file.

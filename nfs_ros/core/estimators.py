@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from nfs_ros.core.allan import chi2_ppf
 from nfs_ros.core.geometry import BaseNormal, estimate_base_normal, tilt_of
 from nfs_ros.core.model import bias_mean_covariance, rate_coefficients, rate_sensitivities
-from nfs_ros.core.types import BUDGET_KEYS, SCHEMES, Dwell, ErrorModel, Fix
+from nfs_ros.core.types import BUDGET_KEYS, NOISE_TEST_NORMAL, SCHEMES, Dwell, ErrorModel, Fix
 from nfs_ros.core.units import EARTH_RATE, wrap_2pi, wrap_pi
 from nfs_ros.errors import EstimationError
 
@@ -67,9 +67,12 @@ GEOMETRY_RATIO = 10.0
 RELIABLE_LATITUDE = math.radians(85.0)
 #: Refuse rates whose misfit has a χ² tail probability below this (≈ 5σ).
 MISFIT_P = 5.7e-7
-#: Pooled noise replaces the ARW floor only when it exceeds it by this factor of its own
-#: relative standard error (√(2/ν)), and a single dwell only when 3× above the pooled level.
+#: Pooled noise replaces the ARW floor only when white noise at the ARW would exceed it less
+#: often than a normal variable this many σ above its mean (0.135 %: the χ² quantile at the
+#: pool's degrees of freedom; ErrorModel.noise_test "normal", bags before it: this factor of its
+#: relative standard error √(2/ν)); a single dwell only when 3× above the pooled level.
 NOISE_SIGNIFICANCE = 3.0
+NOISE_FALSE_ALARM = 0.5 * math.erfc(NOISE_SIGNIFICANCE / math.sqrt(2.0))
 BATCH_DOF = 15.0
 #: Grids of the posterior: the whole circle, and a fine one around each local minimum.
 _GLOBAL_GRID = 720
@@ -87,7 +90,8 @@ class BatchInput:
         theta: encoder angle of each dwell (rad, CCW).
         rate: mean gyro rate (rad/s).
         t_start, t_end: dwell start and end (s).
-        rate_var: data variance of each mean rate ((rad/s)²).
+        rate_var: data variance of each mean rate ((rad/s)²), at least N²/T.
+        noise_var: the data's own estimate of it, not floored (Dwell.batch_variance).
         roll, pitch: mean inclinometer roll and pitch (rad, ZYX).
         roll_var, pitch_var: data variance of those means (rad²).
         latitude: latitude used, (R,) rad.
@@ -98,6 +102,7 @@ class BatchInput:
     t_start: Array
     t_end: Array
     rate_var: Array
+    noise_var: Array
     roll: Array
     pitch: Array
     roll_var: Array
@@ -285,14 +290,30 @@ def noise_level(b: BatchInput, errors: ErrorModel) -> Array:
     The pool weights each dwell's estimate by its duration, so its degrees of freedom are those
     of the effective number of dwells (Σd)²/Σd², not of their count: a few long dwells and many
     short ones (a fix on demand, the adaptive scheme) pool as few (with the count, a white-noise
-    fix of such dwells passed for noisier 2-3 % of the time, at a 0.2 % design rate)."""
+    fix of such dwells passed for noisier 2-3 % of the time). White noise at the ARW exceeds the
+    limit NOISE_FALSE_ALARM of the time: the χ²_ν quantile (_noise_limit), of the dwells' own
+    estimates (Dwell.batch_variance). Bags recorded before `gyro.noise_test` pooled the
+    estimates floored at N²/T (biased: white noise pooled at 1.13 N² on average) against the
+    normal approximation 1 + 3·√(2/ν) (a χ²_ν exceeds it 0.4 % of the time at ν = 60, a fix on
+    demand's): a fix on demand whose pool crossed it measured up to 1.6x as long as needed."""
     dur = b.t_end - b.t_start
-    dens = b.rate_var * dur  # N² estimate per dwell
+    old = errors.noise_test == NOISE_TEST_NORMAL
+    dens = (b.rate_var if old else b.noise_var) * dur  # N² estimate per dwell
     pooled = (dens * dur).sum(axis=1) / dur.sum(axis=1)
     floor = errors.arw**2
     nu = BATCH_DOF * dur.sum(axis=1) ** 2 / (dur**2).sum(axis=1)
-    significant = pooled > floor * (1.0 + NOISE_SIGNIFICANCE * np.sqrt(2.0 / nu))
+    if old:
+        limit = 1.0 + NOISE_SIGNIFICANCE * np.sqrt(2.0 / nu)
+    else:
+        limit = np.array([_noise_limit(float(v)) for v in nu])
+    significant = pooled > floor * limit
     return np.asarray(np.where(significant | (floor <= 0.0), np.maximum(pooled, floor), floor))
+
+
+@lru_cache(maxsize=4096)
+def _noise_limit(nu: float) -> float:
+    """The ratio to its mean that a χ²_ν variable exceeds with probability NOISE_FALSE_ALARM."""
+    return chi2_ppf(1.0 - NOISE_FALSE_ALARM, nu) / nu
 
 
 def _noise_variance(b: BatchInput, errors: ErrorModel) -> Array:
@@ -647,12 +668,19 @@ def batch_input(dwells: Sequence[Dwell], latitude: float) -> BatchInput:
         t_start=spans[0],  # a dwell in parts: the span its error model stands for (Dwell.span)
         t_end=spans[1],
         rate_var=col("mean_rate_variance"),
+        noise_var=np.array([[_own_variance(d) for d in dwells]]),
         roll=col("roll"),
         pitch=col("pitch"),
         roll_var=col("roll_variance"),
         pitch_var=col("tilt_variance"),
         latitude=np.array([float(latitude)]),
     )
+
+
+def _own_variance(dwell: Dwell) -> float:
+    """The dwell's own estimate of its mean's variance (not floored), where known."""
+    own = dwell.batch_variance
+    return own if math.isfinite(own) else dwell.mean_rate_variance
 
 
 def _main_axis(dwells: Sequence[Dwell]) -> float:

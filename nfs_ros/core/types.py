@@ -65,6 +65,9 @@ class Dwell:
             inside it, core.guards).
         t_mid: mean stamp of the samples of a dwell in parts (s), NaN for one part.
         cut_time: s of samples cut out of the dwell as disturbed.
+        batch_variance: the batch-means estimate of the mean's variance before the ARW floor
+            ((rad/s)²; ``mean_rate_variance`` is at least N²/T), what the noise test pools
+            (estimators.noise_level); NaN when not known (``mean_rate_variance`` then).
     """
 
     angle: float
@@ -83,6 +86,7 @@ class Dwell:
     parts: int = 1
     t_mid: float = math.nan
     cut_time: float = 0.0
+    batch_variance: float = math.nan
 
     @property
     def span(self) -> tuple[float, float]:
@@ -107,6 +111,14 @@ class Dwell:
         return self.t_start, self.t_start + self.duration
 
 
+#: The pooled-noise test's limit (estimators.noise_level): the χ² quantile of its false-alarm
+#: rate at the effective degrees of freedom, or the normal approximation 1 + z·√(2/ν) that bags
+#: recorded before the parameter `gyro.noise_test` used (it passes white noise 2-6x as often).
+NOISE_TEST_CHI2 = "chi2"
+NOISE_TEST_NORMAL = "normal"
+NOISE_TESTS = (NOISE_TEST_CHI2, NOISE_TEST_NORMAL)
+
+
 @dataclass(frozen=True)
 class ErrorModel:
     """1σ uncertainties of the error sources (SI): the parameters of CONTRACT.md §4.
@@ -127,6 +139,8 @@ class ErrorModel:
         drift_rate_sigma: deterministic linear bias drift over a fix, rad/s² (1σ).
         bias_sigma: constant (turn-on) gyro bias, rad/s (1σ). Every fix solves the bias; only
             the adaptive scheme's plan uses this (schemes.adaptive_coarse_positions).
+        noise_test: how the data's pooled noise is judged above the ARW (estimators.noise_level):
+            NOISE_TEST_CHI2, or NOISE_TEST_NORMAL for bags recorded before the parameter.
     """
 
     latitude_sigma: float
@@ -142,8 +156,13 @@ class ErrorModel:
     zero_sigma: float = 0.0
     drift_rate_sigma: float = 0.0
     bias_sigma: float = 0.0
+    noise_test: str = "chi2"
 
     def __post_init__(self) -> None:
+        if self.noise_test not in NOISE_TESTS:
+            raise ValueError(
+                f"ErrorModel.noise_test must be one of {NOISE_TESTS}, got {self.noise_test!r}"
+            )
         for name in (
             "latitude_sigma",
             "arw",
@@ -180,6 +199,7 @@ class ErrorModel:
         zero_sigma_deg: float = 0.0,
         drift_rate_sigma_deg_per_h_per_h: float = 0.0,
         bias_sigma_deg_per_h: float = 0.0,
+        noise_test: str = "chi2",
     ) -> ErrorModel:
         """Build from the datasheet-unit parameters of CONTRACT.md §4 (and core/config.py)."""
         return cls(
@@ -198,6 +218,7 @@ class ErrorModel:
             zero_sigma=math.radians(zero_sigma_deg),
             drift_rate_sigma=deg_per_h_to_rad_per_s(drift_rate_sigma_deg_per_h_per_h) / 3600.0,
             bias_sigma=deg_per_h_to_rad_per_s(bias_sigma_deg_per_h),
+            noise_test=noise_test,
         )
 
 

@@ -106,19 +106,22 @@ def test_recorded_values_this_version_refuses_are_one_clear_error(bag: Path) -> 
 
 
 def test_a_bag_recorded_before_a_parameter_replays_as_it_was_recorded() -> None:
-    """settle_block_time, noise_after_settle_window and settle_variance_ratio came later: a bag
-    without them keeps the old settle test and noise estimate, one that records them (this
-    version's) its own values; an override still wins."""
+    """settle_block_time, noise_after_settle_window, settle_variance_ratio and gyro.noise_test
+    came later: a bag without them keeps the old settle test, noise estimate and noise test, one
+    that records them (this version's) its own values; an override still wins."""
     old = {"settle_time": 2.0}
     new = OrchestratorConfig.from_mapping({}).to_mapping()
     names = ("settle_block_time", "noise_after_settle_window", "settle_variance_ratio")
-    assert tuple(new[name] for name in names) == (0.025, True, 3.0)
+    params = (*names, "gyro.noise_test")
+    fields = (*names, "noise_test")
+    assert tuple(new[name] for name in params) == (0.025, True, 3.0, "chi2")
     for custom, expected in (
-        ({}, (0.05, False, 2.0)),
-        ({PARAMS_KEY: json.dumps(old)}, (0.05, False, 2.0)),
-        ({PARAMS_KEY: json.dumps(new)}, (0.025, True, 3.0)),
+        ({}, (0.05, False, 2.0, "normal")),
+        ({PARAMS_KEY: json.dumps(old)}, (0.05, False, 2.0, "normal")),
+        ({PARAMS_KEY: json.dumps(new)}, (0.025, True, 3.0, "chi2")),
     ):
         config = parse(custom).config()
-        assert tuple(getattr(config, name) for name in names) == expected
+        assert tuple(getattr(config, name) for name in fields) == expected
+        assert config.error_model().noise_test == expected[-1]
     overridden = parse({PARAMS_KEY: json.dumps(old)}).config({"noise_after_settle_window": True})
     assert overridden.noise_after_settle_window is True

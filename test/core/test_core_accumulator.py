@@ -31,7 +31,10 @@ def test_white_noise_level_and_accumulator() -> None:
     assert d.duration == pytest.approx(400.0)
     # batch-means variance of the mean ≈ N²/T (16..32 batches: loose)
     assert d.mean_rate_variance == pytest.approx(1e-10 / 400.0, rel=0.6)
-    assert acc.finish(arw_floor=1e-4).mean_rate_variance == pytest.approx(1e-8 / 400.0)
+    floored = acc.finish(arw_floor=1e-4)
+    assert floored.mean_rate_variance == pytest.approx(1e-8 / 400.0)
+    # the estimate itself stays with the dwell, for the noise test to pool unfloored
+    assert floored.batch_variance == d.batch_variance == d.mean_rate_variance < 1e-8 / 400.0
 
 
 def test_flicker_bank_allan_floor_and_rrw_slope() -> None:

@@ -360,3 +360,31 @@ def test_solve_many_is_solve_for_each_fix() -> None:
         assert isinstance(got, Fix)
         assert got.azimuth == pytest.approx(one.azimuth, abs=1e-12)
         assert got.variance == pytest.approx(one.variance, rel=1e-9)
+
+
+def test_the_noise_test_passes_white_noise_at_its_design_rate() -> None:
+    """White noise at the configured ARW: each dwell's batch-means estimate of its mean's
+    variance is N²/T·χ²₁₅/15. The pooled test must call it noisier at about its false-alarm rate
+    (0.135 %, one-sided 3σ), on dwells of a fix on demand (three 1 s coarse stops, fine legs of
+    2-22 s: ν ≈ 60). The test of bags recorded before `gyro.noise_test` pooled the estimates
+    floored at N²/T (pooled white noise then averages 1.13 N²) against 1 + 3·√(2/ν): it called
+    white noise noisier 6-7x as often, and a fix on demand measured up to 1.6x as long."""
+    from nfs_ros.core.estimators import NOISE_FALSE_ALARM, BatchInput, noise_level
+
+    rng = np.random.default_rng(0)
+    rows, dur = 40_000, np.array([1.0, 1.0, 1.0, 15.0, 22.0, 11.0, 6.0, 4.0, 2.0])
+    arw = 1e-6
+    own = arw**2 / dur * rng.chisquare(15, (rows, dur.size)) / 15
+    zero = np.zeros((rows, dur.size))
+    batch = BatchInput(
+        theta=zero, rate=zero, t_start=zero, t_end=np.broadcast_to(dur, zero.shape),
+        rate_var=np.maximum(own, arw**2 / dur), noise_var=own, roll=zero, pitch=zero,
+        roll_var=zero, pitch_var=zero, latitude=np.zeros(rows),
+    )  # fmt: skip
+    errors = ErrorModel(0.0, arw, 0.0, 0.0, 0.0, 0.0)
+    rates = {
+        test: float(np.mean(noise_level(batch, replace(errors, noise_test=test)) > arw**2))
+        for test in ("chi2", "normal")
+    }
+    assert 0.5 * NOISE_FALSE_ALARM < rates["chi2"] < 2.0 * NOISE_FALSE_ALARM, rates
+    assert rates["normal"] > 4.0 * NOISE_FALSE_ALARM, rates  # what bags before it did
