@@ -71,7 +71,7 @@
       drift_rate_sigma_deg_per_h_per_h: 0.0
       # 1-sigma constant (turn-on) gyro bias, deg/h: every fix solves it; the adaptive scheme takes it as zero to place its pair after two coarse stops where 2 sigma of it moves the pair by < 15 deg, else it makes three (range 0 to 1000)
       bias_sigma_deg_per_h: 0.5
-      # when the data's gyro noise replaces the ARW: chi2, the dwells' own estimates pooled above the chi-square quantile of a 3-sigma false-alarm rate (0.135 %) at the pool's degrees of freedom; normal: the test of bags recorded before this parameter (the estimates floored at the ARW, above 1 + 3 sqrt(2/nu))
+      # when the data's gyro noise replaces the ARW: chi2, the dwells' own estimates pooled, where white noise at the ARW would exceed them 0.135 % of the time (3 sigma, the pool's distribution from its weights and degrees of freedom); normal: the test of bags recorded before this parameter (the estimates floored at the ARW, above 1 + 3 sqrt(2/nu)), which white noise exceeds about 4x as often
       noise_test: chi2
       # 1-sigma scale-factor error, ppm (range 0 to 100000)
       scale_factor_error_ppm: 100.0

@@ -382,7 +382,8 @@ class DwellAccumulator:
         Returns:
             The Dwell; ``mean_rate_variance`` = max(batch-means estimate, N²/T), the batch
             means those of the samples from ``noise_from`` on when there are enough of them;
-            ``batch_variance`` the estimate itself.
+            ``batch_variance`` the estimate itself, ``batch_dof`` its degrees of freedom (the
+            batches less one: 15 to 31).
 
         Raises:
             EstimationError: fewer than 2 samples.
@@ -403,8 +404,10 @@ class DwellAccumulator:
         batches = np.array([s1 for s1, _ in sums.batches]) / batch_len
         if batches.size >= 2:
             var_mean = float(np.var(batches, ddof=1)) * batch_len / n
+            dof = batches.size - 1
         else:
             var_mean = m2 / (n - 1) / n
+            dof = n - 1
         estimated = var_mean
         var_mean = max(var_mean, arw_floor**2 / duration)
         k = self._roll.n
@@ -430,4 +433,5 @@ class DwellAccumulator:
             t_mid=t_mid,
             cut_time=self.cut_samples * duration / n,
             batch_variance=estimated,
+            batch_dof=dof,
         )

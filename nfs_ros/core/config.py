@@ -74,10 +74,11 @@ ORCHESTRATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "gyro.noise_test",
         NOISE_TEST_CHI2,
-        "when the data's gyro noise replaces the ARW: chi2, the dwells' own estimates pooled "
-        "above the chi-square quantile of a 3-sigma false-alarm rate (0.135 %) at the pool's "
-        "degrees of freedom; normal: the test of bags recorded before this parameter (the "
-        "estimates floored at the ARW, above 1 + 3 sqrt(2/nu))",
+        "when the data's gyro noise replaces the ARW: chi2, the dwells' own estimates pooled, "
+        "where white noise at the ARW would exceed them 0.135 % of the time (3 sigma, the "
+        "pool's distribution from its weights and degrees of freedom); normal: the test of "
+        "bags recorded before this parameter (the estimates floored at the ARW, above "
+        "1 + 3 sqrt(2/nu)), which white noise exceeds about 4x as often",
         choices=NOISE_TESTS,
     ),
     ParamSpec("gyro.scale_factor_error_ppm", 100.0, "1-sigma scale-factor error, ppm", 0.0, 1e5),
@@ -357,8 +358,6 @@ class OrchestratorConfig:
             spec.name: _checked(spec, values.get(spec.name, spec.default))
             for spec in ORCHESTRATOR_PARAMS
         }
-        if merged["scheme"] not in SCHEMES:
-            raise ConfigError(f"scheme {merged['scheme']!r} unknown; known: {', '.join(SCHEMES)}")
         return cls(**{_field_name(name): value for name, value in merged.items()})
 
     def to_mapping(self) -> dict[str, float | int | bool | str]:
@@ -423,6 +422,9 @@ def _checked(spec: ParamSpec, value: Any) -> float | int | bool | str:
     if kind is str:
         if not isinstance(value, str):
             raise ConfigError(f"{spec.name} must be a string, got {value!r}")
+        if spec.choices and value not in spec.choices:
+            known = ", ".join(str(c) for c in spec.choices)
+            raise ConfigError(f"{spec.name} {value!r} unknown; known: {known}")
         return value
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{spec.name} must be a number, got {value!r}")

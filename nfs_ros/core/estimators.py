@@ -68,9 +68,9 @@ RELIABLE_LATITUDE = math.radians(85.0)
 #: Refuse rates whose misfit has a χ² tail probability below this (≈ 5σ).
 MISFIT_P = 5.7e-7
 #: Pooled noise replaces the ARW floor only when white noise at the ARW would exceed it less
-#: often than a normal variable this many σ above its mean (0.135 %: the χ² quantile at the
-#: pool's degrees of freedom; ErrorModel.noise_test "normal", bags before it: this factor of its
-#: relative standard error √(2/ν)); a single dwell only when 3× above the pooled level.
+#: often than a normal variable this many σ above its mean (0.135 %, _pool_limit;
+#: ErrorModel.noise_test "normal", bags before it: this factor of its relative standard error
+#: √(2/ν)); a single dwell only when 3× above the pooled level.
 NOISE_SIGNIFICANCE = 3.0
 NOISE_FALSE_ALARM = 0.5 * math.erfc(NOISE_SIGNIFICANCE / math.sqrt(2.0))
 BATCH_DOF = 15.0
@@ -92,6 +92,7 @@ class BatchInput:
         t_start, t_end: dwell start and end (s).
         rate_var: data variance of each mean rate ((rad/s)²), at least N²/T.
         noise_var: the data's own estimate of it, not floored (Dwell.batch_variance).
+        noise_dof: that estimate's degrees of freedom (Dwell.batch_dof; BATCH_DOF if unknown).
         roll, pitch: mean inclinometer roll and pitch (rad, ZYX).
         roll_var, pitch_var: data variance of those means (rad²).
         latitude: latitude used, (R,) rad.
@@ -103,6 +104,7 @@ class BatchInput:
     t_end: Array
     rate_var: Array
     noise_var: Array
+    noise_dof: Array
     roll: Array
     pitch: Array
     roll_var: Array
@@ -287,33 +289,47 @@ def noise_level(b: BatchInput, errors: ErrorModel) -> Array:
     """Per fix, the white-noise density N² ((rad/s)²·s) its dwells are weighted with: the data's
     pooled density where it is significantly above the configured ARW², else the ARW².
 
-    The pool weights each dwell's estimate by its duration, so its degrees of freedom are those
-    of the effective number of dwells (Σd)²/Σd², not of their count: a few long dwells and many
-    short ones (a fix on demand, the adaptive scheme) pool as few (with the count, a white-noise
-    fix of such dwells passed for noisier 2-3 % of the time). White noise at the ARW exceeds the
-    limit NOISE_FALSE_ALARM of the time: the χ²_ν quantile (_noise_limit), of the dwells' own
-    estimates (Dwell.batch_variance). Bags recorded before `gyro.noise_test` pooled the
-    estimates floored at N²/T (biased: white noise pooled at 1.13 N² on average) against the
-    normal approximation 1 + 3·√(2/ν) (a χ²_ν exceeds it 0.4 % of the time at ν = 60, a fix on
-    demand's): a fix on demand whose pool crossed it measured up to 1.6x as long as needed."""
+    The pool weights each dwell's estimate by its duration, so it scatters as few dwells do, not
+    as many (a fix on demand, the adaptive scheme: a few long dwells and many short ones): the
+    limit comes from the weights and each dwell's own degrees of freedom (Dwell.batch_dof, 15-31
+    batches less one). White noise at the ARW exceeds it NOISE_FALSE_ALARM of the time
+    (_pool_limit), pooled from the dwells' own estimates (Dwell.batch_variance). Bags recorded
+    before `gyro.noise_test` pooled the estimates floored at N²/T (white noise then pools at
+    1.13 N² on average) against 1 + 3·√(2/ν), ν = 15·(Σd)²/Σd²: on a fix on demand's dwells
+    white noise passed for noisier 0.55 % of the time, and such a fix measured up to 1.6x as
+    long as it needed."""
     dur = b.t_end - b.t_start
     old = errors.noise_test == NOISE_TEST_NORMAL
     dens = (b.rate_var if old else b.noise_var) * dur  # N² estimate per dwell
     pooled = (dens * dur).sum(axis=1) / dur.sum(axis=1)
     floor = errors.arw**2
-    nu = BATCH_DOF * dur.sum(axis=1) ** 2 / (dur**2).sum(axis=1)
     if old:
+        nu = BATCH_DOF * dur.sum(axis=1) ** 2 / (dur**2).sum(axis=1)
         limit = 1.0 + NOISE_SIGNIFICANCE * np.sqrt(2.0 / nu)
     else:
-        limit = np.array([_noise_limit(float(v)) for v in nu])
+        limit = _pool_limit(dur, b.noise_dof)
     significant = pooled > floor * limit
     return np.asarray(np.where(significant | (floor <= 0.0), np.maximum(pooled, floor), floor))
 
 
+def _pool_limit(dur: Array, dof: Array) -> Array:
+    """Per fix, the ratio to its mean that the pool of white noise exceeds with probability
+    NOISE_FALSE_ALARM. The pool Σ w_i·χ²_{ν_i}/ν_i (w_i = d_i/Σd) is taken as a·χ²_k + c with
+    its first three cumulants (1, Σ w²·2/ν, Σ w³·8/ν²): on a fix on demand's dwells the rate
+    comes out 0.142 % for 0.135 % (a χ²_ν of the variance alone, Satterthwaite's: 0.19 %)."""
+    w = dur / dur.sum(axis=1, keepdims=True)
+    k2 = (w**2 * 2.0 / dof).sum(axis=1)
+    k3 = (w**3 * 8.0 / dof**2).sum(axis=1)
+    scale = k3 / (4.0 * k2)
+    k = k2 / (2.0 * scale**2)
+    quantile = np.array([_chi2_tail(float(v)) for v in k])
+    return np.asarray(scale * quantile + 1.0 - scale * k)
+
+
 @lru_cache(maxsize=4096)
-def _noise_limit(nu: float) -> float:
-    """The ratio to its mean that a χ²_ν variable exceeds with probability NOISE_FALSE_ALARM."""
-    return chi2_ppf(1.0 - NOISE_FALSE_ALARM, nu) / nu
+def _chi2_tail(k: float) -> float:
+    """The value a χ²_k variable exceeds with probability NOISE_FALSE_ALARM."""
+    return chi2_ppf(1.0 - NOISE_FALSE_ALARM, k)
 
 
 def _noise_variance(b: BatchInput, errors: ErrorModel) -> Array:
@@ -669,6 +685,7 @@ def batch_input(dwells: Sequence[Dwell], latitude: float) -> BatchInput:
         t_end=spans[1],
         rate_var=col("mean_rate_variance"),
         noise_var=np.array([[_own_variance(d) for d in dwells]]),
+        noise_dof=np.array([[float(d.batch_dof or BATCH_DOF) for d in dwells]]),
         roll=col("roll"),
         pitch=col("pitch"),
         roll_var=col("roll_variance"),

@@ -67,7 +67,10 @@ class Dwell:
         cut_time: s of samples cut out of the dwell as disturbed.
         batch_variance: the batch-means estimate of the mean's variance before the ARW floor
             ((rad/s)²; ``mean_rate_variance`` is at least N²/T), what the noise test pools
-            (estimators.noise_level); NaN when not known (``mean_rate_variance`` then).
+            (estimators.noise_level); NaN when not known: the test then pools
+            ``mean_rate_variance``, floored, so it calls white noise noisier more often (a
+            dwell made by DwellAccumulator.finish always knows it).
+        batch_dof: degrees of freedom of that estimate (0: not known, BATCH_DOF assumed).
     """
 
     angle: float
@@ -87,6 +90,7 @@ class Dwell:
     t_mid: float = math.nan
     cut_time: float = 0.0
     batch_variance: float = math.nan
+    batch_dof: int = 0
 
     @property
     def span(self) -> tuple[float, float]:
@@ -111,9 +115,9 @@ class Dwell:
         return self.t_start, self.t_start + self.duration
 
 
-#: The pooled-noise test's limit (estimators.noise_level): the χ² quantile of its false-alarm
-#: rate at the effective degrees of freedom, or the normal approximation 1 + z·√(2/ν) that bags
-#: recorded before the parameter `gyro.noise_test` used (it passes white noise 2-6x as often).
+#: The pooled-noise test (estimators.noise_level): the dwells' own estimates against the pool's
+#: quantile at the 3σ false-alarm rate, or the test of bags recorded before the parameter
+#: `gyro.noise_test`: floored estimates against 1 + 3·√(2/ν) (white noise passes it ~4x as often).
 NOISE_TEST_CHI2 = "chi2"
 NOISE_TEST_NORMAL = "normal"
 NOISE_TESTS = (NOISE_TEST_CHI2, NOISE_TEST_NORMAL)

@@ -340,7 +340,7 @@ class FixRun:
                                 for b in tilt_bias)
         self._tilt_scale = _col(np.broadcast_to(np.asarray(tilt_scale, float), (runs,)))
         self._repeatability = tilt_repeatability
-        self._tilt_offset = np.zeros((2, runs, 1))  # the stop's: kept while it is extended
+        self._tilt_offset: Array | None = None  # the stop's: kept while it is extended
         self._mount_yaw = _col(np.broadcast_to(np.asarray(tilt_mount_yaw, float), (runs,)))
         self.recording = Recording() if record else None
         self._busy_until = -np.inf  # the recorded controller answers BUSY until then (s)
@@ -430,15 +430,15 @@ class FixRun:
             up = self.rig.up_in_platform(theta[:, tilt_idx], eps[:, tilt_idx])
             up = frames.rot_z(up, -self._mount_yaw)
             roll, pitch = self.inclinometer.read(up)
-            if not stay:  # a fresh offset per stop; a stop extended in place keeps its own
+            offset = self._tilt_offset
+            if not stay or offset is None:  # per stop; a stop extended in place keeps its own
                 # (drawn afresh at every stretch, it stepped the tilt within one dwell: the
                 # disturbance test saw changes beyond 0.02 deg and cut 43 s of one demand fix)
-                self._tilt_offset = self._rng.standard_normal((2, self.runs, 1)) * (
-                    self._repeatability
-                )
+                offset = self._rng.standard_normal((2, self.runs, 1)) * self._repeatability
+                self._tilt_offset = offset
             roll, pitch = (
                 np.broadcast_to(x * (1.0 + self._tilt_scale) + b + o, (self.runs, tilt_idx.size))
-                for x, b, o in zip((roll, pitch), self._tilt_bias, self._tilt_offset, strict=True)
+                for x, b, o in zip((roll, pitch), self._tilt_bias, offset, strict=True)
             )
         if self.recording is not None:
             self._record(

@@ -362,29 +362,55 @@ def test_solve_many_is_solve_for_each_fix() -> None:
         assert got.variance == pytest.approx(one.variance, rel=1e-9)
 
 
+def _white_dwells(samples: int, rows: int, rng: np.random.Generator) -> list[Dwell]:
+    """``rows`` dwells of ``samples`` white-noise samples (unit variance) at 100 Hz."""
+    from nfs_ros.core.accumulator import DwellAccumulator
+
+    t = np.broadcast_to(np.arange(samples) / 100.0, (rows, samples))
+    rate = rng.standard_normal((rows, samples))
+    return [a.finish() for a in DwellAccumulator.from_arrays(np.zeros(rows), t, rate)]
+
+
+@pytest.mark.parametrize("samples", [100, 1100, 2200, 6000])
+def test_a_dwells_noise_estimate_has_the_degrees_of_freedom_it_says(samples: int) -> None:
+    """Dwell.batch_variance of white noise is σ²/n·χ²_ν/ν with ν = Dwell.batch_dof (15-31 batches
+    less one, as the accumulator merges them): its mean 1 and its variance 2/ν, in units of
+    σ²/n. The noise test's pool takes its degrees of freedom from these."""
+    dwells = _white_dwells(samples, 3000, np.random.default_rng(samples))
+    dof = {d.batch_dof for d in dwells}
+    assert len(dof) == 1 and 15 <= next(iter(dof)) <= 31
+    ratio = np.array([d.batch_variance * samples for d in dwells])
+    assert ratio.mean() == pytest.approx(1.0, abs=0.03)
+    assert ratio.var() == pytest.approx(2.0 / next(iter(dof)), rel=0.15)
+
+
 def test_the_noise_test_passes_white_noise_at_its_design_rate() -> None:
-    """White noise at the configured ARW: each dwell's batch-means estimate of its mean's
-    variance is N²/T·χ²₁₅/15. The pooled test must call it noisier at about its false-alarm rate
-    (0.135 %, one-sided 3σ), on dwells of a fix on demand (three 1 s coarse stops, fine legs of
-    2-22 s: ν ≈ 60). The test of bags recorded before `gyro.noise_test` pooled the estimates
-    floored at N²/T (pooled white noise then averages 1.13 N²) against 1 + 3·√(2/ν): it called
-    white noise noisier 6-7x as often, and a fix on demand measured up to 1.6x as long."""
+    """White noise at the configured ARW on the dwells of a fix on demand at 100 Hz (three 1 s
+    coarse stops, fine legs of 2-22 s): each dwell's estimate of its mean's variance is
+    N²/T·χ²_ν/ν, ν its own degrees of freedom (the accumulator's, as above). The pooled test
+    must call it noisier at its false-alarm rate (0.135 %, one-sided 3σ; 0.16 % here: the
+    pool's three-cumulant approximation). The test of bags recorded before `gyro.noise_test`
+    pooled the estimates floored at N²/T (white noise then pools at 1.13 N² on average) against
+    1 + 3·√(2/ν), ν from 15 per dwell: it called white noise noisier 0.55 % of the time here, and
+    a fix on demand measured up to 1.6x as long as it needed."""
     from nfs_ros.core.estimators import NOISE_FALSE_ALARM, BatchInput, noise_level
 
     rng = np.random.default_rng(0)
     rows, dur = 40_000, np.array([1.0, 1.0, 1.0, 15.0, 22.0, 11.0, 6.0, 4.0, 2.0])
+    nu = np.array([_white_dwells(round(d * 100), 1, rng)[0].batch_dof for d in dur], float)
     arw = 1e-6
-    own = arw**2 / dur * rng.chisquare(15, (rows, dur.size)) / 15
+    own = arw**2 / dur * rng.chisquare(nu, (rows, dur.size)) / nu
     zero = np.zeros((rows, dur.size))
     batch = BatchInput(
         theta=zero, rate=zero, t_start=zero, t_end=np.broadcast_to(dur, zero.shape),
-        rate_var=np.maximum(own, arw**2 / dur), noise_var=own, roll=zero, pitch=zero,
-        roll_var=zero, pitch_var=zero, latitude=np.zeros(rows),
+        rate_var=np.maximum(own, arw**2 / dur), noise_var=own,
+        noise_dof=np.broadcast_to(nu, zero.shape), roll=zero, pitch=zero, roll_var=zero,
+        pitch_var=zero, latitude=np.zeros(rows),
     )  # fmt: skip
     errors = ErrorModel(0.0, arw, 0.0, 0.0, 0.0, 0.0)
     rates = {
         test: float(np.mean(noise_level(batch, replace(errors, noise_test=test)) > arw**2))
         for test in ("chi2", "normal")
     }
-    assert 0.5 * NOISE_FALSE_ALARM < rates["chi2"] < 2.0 * NOISE_FALSE_ALARM, rates
-    assert rates["normal"] > 4.0 * NOISE_FALSE_ALARM, rates  # what bags before it did
+    assert 0.7 * NOISE_FALSE_ALARM < rates["chi2"] < 1.4 * NOISE_FALSE_ALARM, rates
+    assert rates["normal"] > 3.0 * NOISE_FALSE_ALARM, rates  # what bags before it did

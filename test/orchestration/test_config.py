@@ -48,7 +48,9 @@ def test_nested_and_namespaced_keys(tmp_path: Path) -> None:
     [
         ({"dwell_time": -1.0}, "dwell_time"),
         ({"gyro.arw_deg_per_sqrt_h": math.inf}, "finite"),
-        ({"scheme": "spiral"}, "scheme"),
+        ({"scheme": "spiral"}, "scheme 'spiral' unknown; known: two_position, "),
+        ({"gyro.noise_test": "chi-2"}, "gyro.noise_test 'chi-2' unknown; known: chi2, normal"),
+        ({"gyro.noise_test": 2}, "gyro.noise_test must be a string"),
         ({"record": "yes"}, "true or false"),
         ({"multi_position.count": 2.5}, "whole number"),
         ({"no_such": 1}, "unknown orchestrator parameter"),
